@@ -26,6 +26,11 @@ for t in ["trough/velocity", "lid/load_cell", "film/thickness", "bulk/solid_frac
 speeds = [d.twist.linear.x for t, _, d in msgs if t == f"{NS}/setpoint/speed"]
 loads = [d.fluid_pressure for t, _, d in msgs if t == f"{NS}/setpoint/load"]
 assert sorted(speeds) == [1.5, 50.0] and loads == [4000.0], (speeds, loads)
+# A setpoint's log time is the sim time it takes effect at: its stamp.
+effective = {(t.rsplit("/", 1)[1], lt) for t, lt, d in msgs if "setpoint" in t and (
+    getattr(d, "fluid_pressure", None) == 4000.0 or getattr(getattr(d, "twist", None), "linear", None)
+    and d.twist.linear.x == 1.5)}
+assert effective == {("speed", 10_000_000), ("load", 20_000_000)}, effective
 refusals = [d.msg for t, _, d in msgs if t == "/rosout" and "refused" in d.msg]
 assert len(refusals) == 1 and "50" in refusals[0], refusals
 # The accepted speed took effect at its stamp, 10 ms of sim time.

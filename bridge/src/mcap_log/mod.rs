@@ -221,7 +221,7 @@ pub struct McapLog {
     channels: Vec<(ChannelId, u16, u32, u64)>,
     chunk_opened: Option<Instant>,
     reproducible: bool,
-    /// The latest log time on any channel: the twin's sim time as far as the log knows.
+    /// The sim time of the latest DAQ sample logged: the twin's time as far as the log knows.
     latest_ns: u64,
     /// The first write error: every later call returns it, so none goes unnoticed.
     failed: Option<String>,
@@ -346,7 +346,6 @@ impl McapLog {
         };
         row.2 = row.2.wrapping_add(1);
         row.3 = log_time;
-        self.latest_ns = self.latest_ns.max(log_time);
         if let Err(e) = self.writer.write_to_known_channel(&header, data) {
             return Err(self.write_err(e));
         }
@@ -366,7 +365,7 @@ impl McapLog {
         self.write_raw(id, log_time_ns, publish_time_ns, &bytes)
     }
 
-    /// An event (a setpoint received, a report), logged at the latest sim time logged.
+    /// An event (a log line, a report), logged at the sim time of the latest DAQ sample.
     pub fn write_now<M: RosMessage + Serialize>(
         &mut self,
         id: ChannelId,
@@ -379,6 +378,7 @@ impl McapLog {
     /// Every DAQ-rate channel of one sample, at the sample's sim time.
     pub fn write_daq(&mut self, m: &DaqMessages, publish_time_ns: u64) -> Result<(), BridgeError> {
         let t = u64::try_from(m.clock.clock.as_ns()).unwrap_or(0);
+        self.latest_ns = self.latest_ns.max(t);
         let p = publish_time_ns;
         self.write(ChannelId::TroughVelocity, t, p, &m.trough_velocity)?;
         self.write(ChannelId::FilmThickness, t, p, &m.film_thickness)?;

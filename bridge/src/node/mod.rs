@@ -118,7 +118,6 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let path = args.mcap.clone().unwrap_or_else(|| default_path(&info));
         Some(Arc::new(Mutex::new(McapLog::create(&path, &info)?)))
     };
-    let mcap_in = mcap.clone();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -186,7 +185,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
             .map_err(|e| BridgeError::Ros(format!("publish thread: {e}")))?;
 
         tokio::select! {
-            _ = inputs.serve(&command_tx, &log, &mcap_in) => {}
+            _ = inputs.serve(&command_tx, &log) => {}
             r = tokio::signal::ctrl_c() => {
                 r.map_err(|e| BridgeError::Ros(format!("Ctrl-C handler: {e}")))?;
                 let _ = command_tx.send(sim::Command::Stop);

@@ -208,37 +208,19 @@ impl Inputs {
         })
     }
 
-    /// Forwards setpoints and service calls to the simulation until the node stops; every
-    /// setpoint received is logged (refusals reach the log through `/rosout`).
-    pub async fn serve(
-        &self,
-        commands: &Sender<Command>,
-        log: &NodeLoggingHandle,
-        mcap: &Option<SharedLog>,
-    ) {
-        let (speed_id, load_id) = (ChannelId::SpeedSetpoint, ChannelId::LoadSetpoint);
-        let speed = forward(
-            &self.speed,
-            commands,
-            log,
-            (mcap, speed_id),
-            |m: &TwistStamped| Setpoint {
-                kind: SetpointKind::Speed,
-                value: m.twist.linear.x,
-                stamp_ns: m.header.stamp.as_ns(),
-            },
-        );
-        let load = forward(
-            &self.load,
-            commands,
-            log,
-            (mcap, load_id),
-            |m: &FluidPressure| Setpoint {
-                kind: SetpointKind::Load,
-                value: m.fluid_pressure,
-                stamp_ns: m.header.stamp.as_ns(),
-            },
-        );
+    /// Forwards setpoints and service calls to the simulation until the node stops (the
+    /// simulation hands every setpoint back to the log, at the sim time it takes effect).
+    pub async fn serve(&self, commands: &Sender<Command>, log: &NodeLoggingHandle) {
+        let speed = forward(&self.speed, commands, log, |m: &TwistStamped| Setpoint {
+            kind: SetpointKind::Speed,
+            value: m.twist.linear.x,
+            stamp_ns: m.header.stamp.as_ns(),
+        });
+        let load = forward(&self.load, commands, log, |m: &FluidPressure| Setpoint {
+            kind: SetpointKind::Load,
+            value: m.fluid_pressure,
+            stamp_ns: m.header.stamp.as_ns(),
+        });
         let pause = answer(&self.pause, commands, log, Command::Pause);
         let resume = answer(&self.resume, commands, log, Command::Resume);
         let reset = answer(&self.reset, commands, log, Command::Reset);
@@ -269,18 +251,24 @@ async fn forward<M: RosMessage + serde::Serialize>(
     sub: &Subscription<M>,
     commands: &Sender<Command>,
     log: &NodeLoggingHandle,
-    (mcap, id): (&Option<SharedLog>, ChannelId),
     to_setpoint: impl Fn(&M) -> Setpoint,
 ) {
     let mut stream = pin!(sub.async_stream());
     while let Some(r) = stream.next().await {
         match r {
             Ok((m, _)) => {
-                if log_to(mcap, id, &m).is_err() {
-                    let _ = commands.send(Command::Stop);
-                    return;
-                }
-                if commands.send(Command::Setpoint(to_setpoint(&m))).is_err() {
+                // The bytes the log keeps: what DDS carried, bar padding.
+                let wire = match msgs::cdr::to_cdr(&m) {
+                    Ok(w) => w,
+                    Err(e) => {
+                        rosout(log, Level::Warn, &format!("setpoint not logged: {e}"));
+                        Vec::new()
+                    }
+                };
+                if commands
+                    .send(Command::Setpoint(to_setpoint(&m), wire))
+                    .is_err()
+                {
                     return;
                 }
             }
@@ -454,6 +442,22 @@ impl PublishLoop {
                 Some(Event::Log(level, text)) => {
                     log_to(&self.mcap, ChannelId::Rosout, &log_record(level, &text))?;
                     rosout(&self.log, level, &text);
+                }
+                Some(Event::SetpointLogged { kind, wire, time_s }) => {
+                    if let (Some(l), false) = (&self.mcap, wire.is_empty()) {
+                        let id = match kind {
+                            SetpointKind::Speed => ChannelId::SpeedSetpoint,
+                            SetpointKind::Load => ChannelId::LoadSetpoint,
+                        };
+                        l.lock()
+                            .map_err(|_| BridgeError::Ros("MCAP log lock poisoned".into()))?
+                            .write_raw(
+                                id,
+                                crate::mcap_log::sim_log_time_ns(time_s),
+                                crate::mcap_log::unix_now_ns(),
+                                &wire,
+                            )?;
+                    }
                 }
                 Some(Event::Stats(stats)) => {
                     let d = diagnostics(

@@ -21,7 +21,8 @@ pub struct Reply {
 
 /// From the ROS side to the simulation.
 pub enum Command {
-    Setpoint(Setpoint),
+    /// A setpoint as received, with its message's wire bytes (CDR) for the log.
+    Setpoint(Setpoint, Vec<u8>),
     Pause(oneshot::Sender<Reply>),
     Resume(oneshot::Sender<Reply>),
     Reset(oneshot::Sender<Reply>),
@@ -59,6 +60,13 @@ pub struct Stats {
 pub enum Event {
     Log(Level, String),
     Stats(Stats),
+    /// A setpoint received, for the log: its wire bytes at the sim time it takes effect
+    /// (accepted) or at the sim time it was refused.
+    SetpointLogged {
+        kind: SetpointKind,
+        wire: Vec<u8>,
+        time_s: f64,
+    },
     /// The run is over (duration reached or stopped); no sample follows.
     Finished {
         time_s: f64,
@@ -237,7 +245,7 @@ impl Sim {
 
     fn handle(&mut self, command: Command) {
         match command {
-            Command::Setpoint(s) => self.receive_setpoint(s),
+            Command::Setpoint(s, wire) => self.receive_setpoint(s, wire),
             Command::Pause(reply) => {
                 let r = if self.paused {
                     Reply {
@@ -314,13 +322,22 @@ impl Sim {
         self.window = (now, self.twin.time_s(), self.twin.step_count());
     }
 
-    fn receive_setpoint(&mut self, s: Setpoint) {
-        if let Some(reason) = s.refusal() {
+    fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>) {
+        let step_s = self.twin.step_s();
+        let time_s = if let Some(reason) = s.refusal() {
             self.refuse(reason);
-            return;
-        }
-        let due = s.due_step(self.twin.step_s());
-        self.queue.push(due, s);
+            self.twin.time_s()
+        } else {
+            // A stamp already past takes effect at the next step.
+            let due = s.due_step(step_s).max(self.twin.step_count());
+            self.queue.push(due, s);
+            due as f64 * step_s
+        };
+        let _ = self.io.events.send(Event::SetpointLogged {
+            kind: s.kind,
+            wire,
+            time_s,
+        });
     }
 
     fn apply_due(&mut self) {
