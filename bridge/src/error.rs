@@ -22,6 +22,9 @@ pub enum BridgeError {
     /// Writing an MCAP log failed (disk full, I/O error): the run stops, nothing is lost silently.
     #[error("{path}: writing the MCAP log failed: {reason}")]
     McapWrite { path: PathBuf, reason: String },
+    /// `sheartwin hil`: the twin did not follow the trace within its tolerance.
+    #[error("{0}")]
+    Verdict(String),
     /// The ROS 2 side of `sheartwin run` failed.
     #[error("ROS 2: {0}")]
     Ros(String),
@@ -40,7 +43,10 @@ impl BridgeError {
         match self {
             BridgeError::Twin(_) | BridgeError::Usage(_) | BridgeError::File { .. } => 2,
             BridgeError::Io { .. } => 2,
-            BridgeError::Ros(_) | BridgeError::Msgs(_) | BridgeError::McapWrite { .. } => 1,
+            BridgeError::Ros(_)
+            | BridgeError::Msgs(_)
+            | BridgeError::McapWrite { .. }
+            | BridgeError::Verdict(_) => 1,
         }
     }
 }

@@ -4,6 +4,7 @@ mod continuum_cmd;
 mod error;
 mod export_cmd;
 mod figures;
+mod hil;
 mod mcap_log;
 mod node;
 mod record_cmd;
@@ -42,6 +43,9 @@ enum Command {
     Recover(recover_cmd::RecoverArgs),
     /// Export an MCAP log as CSV (one file per channel, or one wide table).
     Export(export_cmd::ExportArgs),
+    /// Drive a twin over ROS 2 with a recorded trace's inputs and judge its outputs against
+    /// the trace's measurements (exit 0 pass, 1 fail, 2 bad input).
+    Hil(hil::HilArgs),
 }
 
 fn main() {
@@ -54,6 +58,7 @@ fn main() {
         Some(Command::Record(args)) => record_cmd::run(args),
         Some(Command::Recover(args)) => recover_cmd::run(args),
         Some(Command::Export(args)) => export_cmd::run(args),
+        Some(Command::Hil(args)) => hil::run(args),
         // The main job: the ROS 2 node on the default scene.
         None => node::run(node::RunArgs::main_job()),
     };

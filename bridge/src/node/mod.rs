@@ -7,8 +7,8 @@
 //! turns samples into messages, so a slow subscriber never stalls the simulation and a
 //! stalled simulation never blocks ROS.
 
-mod ros;
-mod setpoints;
+pub(crate) mod ros;
+pub(crate) mod setpoints;
 mod sim;
 pub(crate) mod wire;
 

@@ -110,7 +110,7 @@ fn topic<M: RosMessage>(
     Ok((t, qos))
 }
 
-fn publisher<M: RosMessage>(
+pub(crate) fn publisher<M: RosMessage>(
     node: &mut Node,
     namespace: &str,
     id: ChannelId,
@@ -120,7 +120,7 @@ fn publisher<M: RosMessage>(
         .map_err(|e| ros_err("publisher", e))
 }
 
-fn subscription<M: RosMessage>(
+pub(crate) fn subscription<M: RosMessage>(
     node: &mut Node,
     namespace: &str,
     id: ChannelId,
@@ -557,6 +557,7 @@ fn diagnostics(
                 ),
                 kv("pace", pace.to_string()),
                 kv("paused", s.paused.to_string()),
+                kv("received_setpoints", s.received.to_string()),
                 kv("refused_setpoints", s.refused.to_string()),
                 kv("last_refusal", s.last_refusal.clone().unwrap_or_default()),
                 kv("dropped_samples", s.dropped_samples.to_string()),

@@ -48,6 +48,8 @@ pub struct Stats {
     pub time_s: f64,
     pub real_time_factor: f64,
     pub particle_steps_per_s: f64,
+    /// Setpoints received so far (accepted or not): a controller's handshake.
+    pub received: u64,
     pub refused: u64,
     pub last_refusal: Option<String>,
     pub dropped_samples: u64,
@@ -109,6 +111,7 @@ struct Sim {
     stop: bool,
     /// Pacing anchor: wall instant and sim time that correspond.
     anchor: (Instant, f64),
+    received: u64,
     refused: u64,
     last_refusal: Option<String>,
     dropped: u64,
@@ -133,6 +136,7 @@ pub fn run(config: SimConfig, twin: Twin, io: Channels) {
         queue: SetpointQueue::default(),
         paused,
         stop: false,
+        received: 0,
         refused: 0,
         last_refusal: None,
         dropped: 0,
@@ -323,6 +327,7 @@ impl Sim {
     }
 
     fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>) {
+        self.received += 1;
         let step_s = self.twin.step_s();
         let time_s = if let Some(reason) = s.refusal() {
             self.refuse(reason);
@@ -378,6 +383,7 @@ impl Sim {
             time_s: self.twin.time_s(),
             real_time_factor: (self.twin.time_s() - sim0) / wall_s,
             particle_steps_per_s: (self.twin.step_count() - steps0) as f64 * particles / wall_s,
+            received: self.received,
             refused: self.refused,
             last_refusal: self.last_refusal.clone(),
             dropped_samples: self.dropped,

@@ -1,0 +1,366 @@
+//! `sheartwin hil`: hardware-in-the-loop style testing of the twin against a recorded trace.
+//!
+//! The trace's inputs go into a running twin **over ROS 2**, as a rig controller would send
+//! them: setpoints on the setpoint topics, each stamped with the sim time at which it takes
+//! effect (the node applies a stamped setpoint exactly at its step, so the result does not
+//! depend on how fast the twin runs). Before the trace's start the twin conditions the bed at
+//! the trace's first setting for `conditioning_s` of sim time; trace time `t` is then twin
+//! time `conditioning_s + (t - start)`. The twin's channels, recorded over ROS 2, are compared
+//! with the trace's per hold segment ([`compare`]) against a tolerance spec ([`spec`]).
+
+mod compare;
+mod plot;
+mod rig;
+mod spec;
+mod trace;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use msgs::channels::DEFAULT_NAMESPACE;
+use serde::Serialize;
+use twin::Scene;
+
+use crate::node::setpoints::SetpointKind;
+use crate::scene_file::{load_scene, parse_overrides};
+use crate::BridgeError;
+use compare::Comparison;
+use spec::Tolerance;
+use trace::{Quantity, Series, Trace, TraceScene};
+
+#[derive(Args, Debug)]
+pub struct HilArgs {
+    /// The trace: an imported recording (`sheartwin import`) or a run log of the twin.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub trace: PathBuf,
+    /// Scene file. Wins over the scene the trace names, so that any tier of the twin can be
+    /// held against any trace; without it, the trace's scene, else the default.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Override a scene field by its dotted path, e.g. --set seed=7
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Tolerance spec (default: NAME.tolerance.toml beside the trace; without one, every
+    /// channel within three combined standard errors).
+    #[arg(long, value_name = "FILE.toml")]
+    pub tolerance: Option<PathBuf>,
+    /// Sim time the twin runs at the trace's first setting before the trace's start
+    /// (default: the trace's `conditioning_s`; 0 for a run log, which starts at sim time 0).
+    #[arg(long, value_name = "SECONDS")]
+    pub condition_s: Option<f64>,
+    /// Write the report (every segment and channel) as JSON.
+    #[arg(long, value_name = "OUT.json")]
+    pub report: Option<PathBuf>,
+    /// Draw twin and trace for every channel, tolerance bands shaded, as a PNG.
+    #[arg(long, value_name = "OUT.png")]
+    pub plot: Option<PathBuf>,
+    /// The twin's own MCAP log of the run (default: runs/<start>_<scene>.mcap). It is a
+    /// self-trace: `hil --trace` on it repeats the run.
+    #[arg(long, value_name = "PATH")]
+    pub mcap: Option<PathBuf>,
+    /// ROS 2 namespace of the twin node.
+    #[arg(long, default_value = DEFAULT_NAMESPACE)]
+    pub namespace: String,
+}
+
+#[derive(Debug, Serialize)]
+struct InputRow {
+    kind: &'static str,
+    value: f64,
+    trace_time_s: f64,
+    twin_time_s: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct TwinRun {
+    sim_s: f64,
+    wall_s: f64,
+    real_time_factor: f64,
+    samples_expected: u64,
+    samples_received: BTreeMap<&'static str, usize>,
+}
+
+#[derive(Debug, Serialize)]
+struct Report<'a> {
+    trace: String,
+    trace_kind: &'static str,
+    scene: String,
+    scene_source: String,
+    tolerance: String,
+    conditioning_s: f64,
+    trace_start_s: f64,
+    trace_end_s: f64,
+    twin: TwinRun,
+    inputs: Vec<InputRow>,
+    #[serde(flatten)]
+    comparison: &'a Comparison,
+}
+
+/// The scene the twin runs, and where it came from.
+fn resolve_scene(args: &HilArgs, trace: &Trace) -> Result<(Scene, String), BridgeError> {
+    if let Some(p) = &args.scene {
+        return Ok((
+            load_scene(Some(p), &args.sets)?,
+            format!("--scene {}", p.display()),
+        ));
+    }
+    match &trace.scene {
+        TraceScene::Resolved(scene) => Ok((
+            scene.with_overrides(&parse_overrides(&args.sets)?)?,
+            "the run log's resolved scene".into(),
+        )),
+        TraceScene::File(p) => {
+            // As written (from the repository root), else beside the trace's folder.
+            let beside = trace
+                .path
+                .parent()
+                .and_then(Path::parent)
+                .map(|d| d.join(p));
+            let found = std::iter::once(p.clone())
+                .chain(beside)
+                .find(|c| c.exists())
+                .ok_or_else(|| BridgeError::File {
+                    path: trace.path.clone(),
+                    reason: format!(
+                        "the trace names scene {}, which is not there (give --scene)",
+                        p.display()
+                    ),
+                })?;
+            Ok((
+                load_scene(Some(&found), &args.sets)?,
+                format!("the trace's metadata: {}", p.display()),
+            ))
+        }
+        TraceScene::Unnamed => Ok((
+            load_scene(None, &args.sets)?,
+            "the default (paper) scene".into(),
+        )),
+    }
+}
+
+/// The trace's inputs as the twin gets them: the setting in force at the trace's start from
+/// sim time 0 (conditioning), every later input `conditioning_s` after its trace time.
+fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
+    let eps = 1e-12;
+    let mut plan = Vec::new();
+    for kind in [SetpointKind::Speed, SetpointKind::Load] {
+        let first = trace
+            .inputs
+            .iter()
+            .filter(|i| i.kind == kind && i.time_s <= trace.start_s + eps)
+            .last();
+        if let Some(i) = first {
+            plan.push(InputRow {
+                kind: kind.name(),
+                value: i.value,
+                trace_time_s: i.time_s,
+                twin_time_s: 0.0,
+            });
+        }
+    }
+    for i in trace
+        .inputs
+        .iter()
+        .filter(|i| i.time_s > trace.start_s + eps && i.time_s < trace.end_s)
+    {
+        plan.push(InputRow {
+            kind: i.kind.name(),
+            value: i.value,
+            trace_time_s: i.time_s,
+            twin_time_s: conditioning_s + (i.time_s - trace.start_s),
+        });
+    }
+    plan
+}
+
+/// The twin's samples on the trace's clock: stamps (sample ends) to sample centres, then
+/// shifted by the conditioning; samples outside the trace's span dropped.
+fn on_trace_clock(
+    twin: BTreeMap<Quantity, Series>,
+    sample_s: f64,
+    conditioning_s: f64,
+    trace: &Trace,
+) -> BTreeMap<Quantity, Series> {
+    twin.into_iter()
+        .map(|(q, s)| {
+            let mut pairs: Vec<(f64, f64)> = s
+                .time_s
+                .iter()
+                .zip(&s.value)
+                .map(|(t, v)| (t - 0.5 * sample_s - conditioning_s + trace.start_s, *v))
+                .filter(|(t, _)| *t >= trace.start_s - 1e-12 && *t <= trace.end_s)
+                .collect();
+            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut out = Series::default();
+            for (t, v) in pairs {
+                out.push(t, v);
+            }
+            (q, out)
+        })
+        .collect()
+}
+
+pub fn run(args: HilArgs) -> Result<(), BridgeError> {
+    let trace = Trace::read(&args.trace)?;
+    let tolerance = match &args.tolerance {
+        Some(p) => Tolerance::read(p)?,
+        None => {
+            let beside = Tolerance::beside(&args.trace);
+            if beside.exists() {
+                Tolerance::read(&beside)?
+            } else {
+                Tolerance::within_spread()
+            }
+        }
+    };
+    let (scene, scene_source) = resolve_scene(&args, &trace)?;
+    let conditioning_s = args.condition_s.or(trace.conditioning_s).unwrap_or(0.0);
+    if !(conditioning_s.is_finite() && (0.0..=100.0).contains(&conditioning_s)) {
+        return Err(BridgeError::Usage(format!(
+            "--condition-s {conditioning_s}: must be in [0, 100] s"
+        )));
+    }
+    let inputs = setpoint_plan(&trace, conditioning_s);
+    let duration_s = conditioning_s + (trace.end_s - trace.start_s);
+    let scene_file =
+        std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", std::process::id()));
+    let scene_toml = toml::to_string(&scene)
+        .map_err(|e| BridgeError::Usage(format!("scene does not serialise to TOML: {e}")))?;
+    std::fs::write(&scene_file, scene_toml).map_err(|e| BridgeError::io(&scene_file, e))?;
+    eprintln!(
+        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
+        args.trace.display(),
+        if trace.is_run_log { "a run log" } else { "imported" },
+        trace.segments().len(),
+        trace.end_s - trace.start_s,
+        scene.name,
+        tolerance.source
+    );
+    let plan = rig::RigPlan {
+        scene_file: scene_file.clone(),
+        namespace: args.namespace.clone(),
+        duration_s,
+        setpoints: inputs
+            .iter()
+            .map(|i| {
+                let kind = if i.kind == SetpointKind::Speed.name() {
+                    SetpointKind::Speed
+                } else {
+                    SetpointKind::Load
+                };
+                (kind, i.value, i.twin_time_s)
+            })
+            .collect(),
+        mcap: args.mcap.clone(),
+    };
+    let record = rig::drive(&plan);
+    let _ = std::fs::remove_file(&scene_file);
+    let record = record?;
+    let samples_received = record
+        .series
+        .iter()
+        .map(|(q, s)| (q.key(), s.time_s.len()))
+        .collect();
+    let twin = on_trace_clock(
+        record.series,
+        scene.measure.sample_s,
+        conditioning_s,
+        &trace,
+    );
+    let comparison = compare::compare(&trace, &twin, &tolerance);
+    let run = TwinRun {
+        sim_s: duration_s,
+        wall_s: record.wall_s,
+        real_time_factor: duration_s / record.wall_s.max(1e-9),
+        samples_expected: (duration_s / scene.measure.sample_s).round() as u64,
+        samples_received,
+    };
+    let report = Report {
+        trace: args.trace.display().to_string(),
+        trace_kind: if trace.is_run_log {
+            "run log"
+        } else {
+            "imported"
+        },
+        scene: scene.name.clone(),
+        scene_source,
+        tolerance: tolerance.source.clone(),
+        conditioning_s,
+        trace_start_s: trace.start_s,
+        trace_end_s: trace.end_s,
+        twin: run,
+        inputs,
+        comparison: &comparison,
+    };
+    if let Some(p) = &args.report {
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| BridgeError::Usage(format!("report: {e}")))?;
+        std::fs::write(p, text + "\n").map_err(|e| BridgeError::io(p, e))?;
+    }
+    if let Some(p) = &args.plot {
+        let title = format!(
+            "{} vs twin (scene {}): {}",
+            args.trace.file_name().unwrap_or_default().to_string_lossy(),
+            scene.name,
+            comparison.verdict
+        );
+        plot::draw(p, &title, &trace, &twin, &comparison)?;
+    }
+    print_summary(&report);
+    if comparison.verdict == "pass" {
+        Ok(())
+    } else {
+        let failed: Vec<String> = comparison
+            .channels
+            .iter()
+            .filter(|(_, v)| v.verdict == "fail")
+            .map(|(k, v)| format!("{k} (segments {:?})", v.failed_segments))
+            .collect();
+        Err(BridgeError::Verdict(if failed.is_empty() {
+            "hil: FAIL: no channel could be judged".into()
+        } else {
+            format!("hil: FAIL: {}", failed.join(", "))
+        }))
+    }
+}
+
+fn print_summary(r: &Report) {
+    for (key, v) in &r.comparison.channels {
+        let worst = match (v.max_abs_error, v.max_relative_error) {
+            (Some(a), Some(rel)) => {
+                format!("max |error| {a:.3e} {} ({:.1} %)", v.unit, 100.0 * rel)
+            }
+            (Some(a), None) => format!("max |error| {a:.3e} {}", v.unit),
+            _ => "no data".into(),
+        };
+        let exact = if v.exact { ", exact" } else { "" };
+        let failed = if v.failed_segments.is_empty() {
+            String::new()
+        } else {
+            format!(", failed in segments {:?}", v.failed_segments)
+        };
+        eprintln!("  {key:<24} {:<10} {worst}{exact}{failed}", v.verdict);
+    }
+    let missing: Vec<String> = r
+        .twin
+        .samples_received
+        .iter()
+        .filter(|(_, n)| (**n as u64) < r.twin.samples_expected)
+        .map(|(k, n)| format!("{k} {n}/{}", r.twin.samples_expected))
+        .collect();
+    if !missing.is_empty() {
+        eprintln!(
+            "sheartwin hil: warning: samples lost over ROS 2: {}",
+            missing.join(", ")
+        );
+    }
+    eprintln!(
+        "sheartwin hil: verdict {}; twin followed every input: {}; real-time factor {:.3e} ({:.3} s sim in {:.1} s wall)",
+        r.comparison.verdict.to_uppercase(),
+        if r.comparison.followed_inputs { "yes" } else { "NO" },
+        r.twin.real_time_factor,
+        r.twin.sim_s,
+        r.twin.wall_s
+    );
+}

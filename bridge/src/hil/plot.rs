@@ -1,0 +1,133 @@
+//! The `hil` figure: for every compared channel, trace and twin against trace time, the
+//! tolerance band of each hold shaded around the trace's hold mean.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::compare::Comparison;
+use super::trace::{Quantity, Series, Trace};
+use crate::BridgeError;
+
+/// A channel's display unit: (scale from SI, label).
+fn display(q: Quantity) -> (f64, &'static str) {
+    match q {
+        Quantity::TroughSpeed => (1.0, "trough speed (m/s)"),
+        Quantity::FilmThickness => (1e3, "film thickness (mm)"),
+        Quantity::LidNormalStress => (1e-3, "lid normal stress (kPa)"),
+        Quantity::LidShearStress => (1e-3, "lid shear stress (kPa)"),
+        Quantity::BottomNormalStress => (1e-3, "floor normal stress (kPa)"),
+        Quantity::BottomShearStress => (1e-3, "floor shear stress (kPa)"),
+        Quantity::FrictionalTorque => (1.0, "frictional torque (N m)"),
+        Quantity::SupportingLoad => (1.0, "supporting load (N)"),
+    }
+}
+
+fn points(s: &Series, scale: f64, from_s: f64, to_s: f64) -> Vec<(f64, f64)> {
+    s.time_s
+        .iter()
+        .zip(&s.value)
+        .filter(|(t, _)| **t >= from_s && **t <= to_s)
+        .map(|(t, v)| (*t, v * scale))
+        .collect()
+}
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> BridgeError {
+    BridgeError::File {
+        path: path.to_path_buf(),
+        reason: format!("drawing the figure: {e}"),
+    }
+}
+
+pub fn draw(
+    path: &Path,
+    title: &str,
+    trace: &Trace,
+    twin: &BTreeMap<Quantity, Series>,
+    comparison: &Comparison,
+) -> Result<(), BridgeError> {
+    let shown: Vec<Quantity> = Quantity::ALL
+        .into_iter()
+        .filter(|q| trace.series.contains_key(q) && twin.contains_key(q))
+        .collect();
+    let rows = shown.len().div_ceil(2).max(1);
+    let root = BitMapBackend::new(path, (1600, 120 + 330 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let root = root
+        .titled(title, ("sans-serif", 24))
+        .map_err(|e| plot_err(path, e))?;
+    let panels = root.split_evenly((rows, 2));
+    let (t0, t1) = (trace.start_s, trace.end_s);
+    let trace_colour = RGBColor(40, 40, 40);
+    let twin_colour = RGBColor(214, 39, 40);
+    let band_colour = RGBColor(31, 119, 180);
+    for (q, panel) in shown.iter().zip(panels.iter()) {
+        let (scale, label) = display(*q);
+        let a = points(&trace.series[q], scale, t0, t1);
+        let b = points(&twin[q], scale, t0, t1);
+        let bands: Vec<(f64, f64, f64, f64)> = comparison
+            .segments
+            .iter()
+            .filter_map(|s| {
+                let c = s.channels.get(q.key())?;
+                let (m, w) = (c.trace?.mean, c.band?);
+                let from = c.compared_from_s.min(s.end_s);
+                Some((from, s.end_s, (m - w) * scale, (m + w) * scale))
+            })
+            .collect();
+        let values = a
+            .iter()
+            .chain(&b)
+            .map(|p| p.1)
+            .chain(bands.iter().flat_map(|b| [b.2, b.3]));
+        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        if !lo.is_finite() {
+            continue;
+        }
+        let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
+        let verdict = comparison.channels.get(q.key()).map_or("", |v| v.verdict);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{label}: {verdict}"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(70)
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("trace time (s)")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+        chart
+            .draw_series(bands.iter().map(|(x0, x1, y0, y1)| {
+                Rectangle::new([(*x0, *y0), (*x1, *y1)], band_colour.mix(0.2).filled())
+            }))
+            .map_err(|e| plot_err(path, e))?
+            .label("tolerance band")
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 16, y + 5)], band_colour.mix(0.2).filled())
+            });
+        chart
+            .draw_series(LineSeries::new(a, trace_colour.stroke_width(1)))
+            .map_err(|e| plot_err(path, e))?
+            .label("trace")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], trace_colour));
+        chart
+            .draw_series(LineSeries::new(b, twin_colour.stroke_width(1)))
+            .map_err(|e| plot_err(path, e))?
+            .label("twin")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], twin_colour));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+    }
+    root.present().map_err(|e| plot_err(path, e))
+}

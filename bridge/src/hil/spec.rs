@@ -1,0 +1,155 @@
+//! Tolerance specs: what agreement a trace asks of the twin, per channel (a small TOML file
+//! beside the trace, `NAME.tolerance.toml`).
+//!
+//! ```toml
+//! settle_s = 0.005            # after each input step, skip this long before comparing a hold
+//! [channels.film_thickness_m]
+//! band_rel = 0.05             # allowed |twin hold mean - trace hold mean| / |trace hold mean|
+//! band_abs = 0.0              # floor of the band, in the channel's unit
+//! spread_k = 2.0              # plus this many combined standard errors of the two hold means
+//! settle_s = 0.02             # optional per-channel override
+//! ```
+//! The band of a hold is `max(band_abs, band_rel |trace mean|) + spread_k sqrt(sem_trace^2 +
+//! sem_twin^2)`. A channel the spec does not list is reported but not judged.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::trace::Quantity;
+use crate::BridgeError;
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelTolerance {
+    #[serde(default)]
+    pub band_rel: f64,
+    #[serde(default)]
+    pub band_abs: f64,
+    #[serde(default)]
+    pub spread_k: f64,
+    pub settle_s: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpecFile {
+    #[serde(default)]
+    settle_s: f64,
+    #[serde(default)]
+    channels: BTreeMap<String, ChannelTolerance>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tolerance {
+    /// Where it came from: a file, or the default.
+    pub source: String,
+    pub settle_s: f64,
+    pub channels: BTreeMap<Quantity, ChannelTolerance>,
+}
+
+impl Tolerance {
+    /// Without a spec: every channel judged "within the spread" (three combined standard
+    /// errors), no settling skipped: what a self-trace with another seed must meet.
+    pub fn within_spread() -> Tolerance {
+        let t = ChannelTolerance {
+            band_rel: 0.0,
+            band_abs: 0.0,
+            spread_k: 3.0,
+            settle_s: None,
+        };
+        Tolerance {
+            source: "default: within 3 combined standard errors".into(),
+            settle_s: 0.0,
+            channels: Quantity::ALL.into_iter().map(|q| (q, t)).collect(),
+        }
+    }
+
+    /// `NAME.tolerance.toml` beside `NAME.mcap`.
+    pub fn beside(trace: &Path) -> PathBuf {
+        let stem = trace.file_stem().unwrap_or_default().to_string_lossy();
+        trace.with_file_name(format!("{stem}.tolerance.toml"))
+    }
+
+    pub fn read(path: &Path) -> Result<Tolerance, BridgeError> {
+        let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
+        Tolerance::parse(&text, &path.display().to_string()).map_err(|reason| BridgeError::File {
+            path: path.to_path_buf(),
+            reason,
+        })
+    }
+
+    pub fn parse(text: &str, source: &str) -> Result<Tolerance, String> {
+        let spec: SpecFile = toml::from_str(text).map_err(|e| e.to_string())?;
+        let seconds = |key: &str, v: f64| {
+            if v.is_finite() && (0.0..=10.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(format!("{key} = {v}: must be in [0, 10] s"))
+            }
+        };
+        let settle_s = seconds("settle_s", spec.settle_s)?;
+        let mut channels = BTreeMap::new();
+        for (key, t) in spec.channels {
+            let q = Quantity::from_key(&key).ok_or_else(|| {
+                let known: Vec<&str> = Quantity::ALL.iter().map(|q| q.key()).collect();
+                format!(
+                    "channels.{key}: unknown channel; known: {}",
+                    known.join(", ")
+                )
+            })?;
+            for (field, v) in [
+                ("band_rel", t.band_rel),
+                ("band_abs", t.band_abs),
+                ("spread_k", t.spread_k),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(format!("channels.{key}.{field} = {v}: must be >= 0"));
+                }
+            }
+            if let Some(s) = t.settle_s {
+                seconds(&format!("channels.{key}.settle_s"), s)?;
+            }
+            channels.insert(q, t);
+        }
+        Ok(Tolerance {
+            source: source.to_string(),
+            settle_s,
+            channels,
+        })
+    }
+
+    pub fn settle_s(&self, q: Quantity) -> f64 {
+        self.channels
+            .get(&q)
+            .and_then(|t| t.settle_s)
+            .unwrap_or(self.settle_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_spec_reads_and_bad_ones_name_the_field() {
+        let t = Tolerance::parse(
+            "settle_s = 0.005\n[channels.film_thickness_m]\nband_rel = 0.05\nsettle_s = 0.02\n",
+            "x",
+        )
+        .unwrap();
+        assert_eq!(t.settle_s(Quantity::FilmThickness), 0.02);
+        assert_eq!(t.settle_s(Quantity::LidShearStress), 0.005);
+        assert_eq!(t.channels[&Quantity::FilmThickness].band_rel, 0.05);
+        assert!(!t.channels.contains_key(&Quantity::LidShearStress));
+        let e = Tolerance::parse("[channels.film_mm]\nband_rel = 1\n", "x").unwrap_err();
+        assert!(
+            e.contains("channels.film_mm") && e.contains("film_thickness_m"),
+            "{e}"
+        );
+        let e = Tolerance::parse("[channels.film_thickness_m]\nband_rel = -1\n", "x").unwrap_err();
+        assert!(e.contains("band_rel"), "{e}");
+        assert!(Tolerance::parse("settle = 1\n", "x").is_err());
+    }
+}
