@@ -84,7 +84,8 @@ pub struct ChannelVerdict {
     pub unit: &'static str,
     /// `pass`, `fail` or `not judged`.
     pub verdict: &'static str,
-    /// Every twin sample bit-equal to the trace's (a self-trace of the same seed).
+    /// Every twin sample bit-equal to the trace's, at the same times (to 1 ns): a
+    /// self-trace of the same scene and seed.
     pub exact: bool,
     pub failed_segments: Vec<usize>,
     pub max_abs_error: Option<f64>,
@@ -247,7 +248,9 @@ pub fn compare(
                     (true, true) => "pass",
                     (true, false) => "fail",
                 },
-                exact: a == b,
+                exact: a.value == b.value
+                    && a.time_s.len() == b.time_s.len()
+                    && a.time_s.iter().zip(&b.time_s).all(|(x, y)| (x - y).abs() < 1e-9),
                 failed_segments,
                 max_abs_error: max_of(|c| c.error),
                 max_relative_error: max_of(|c| c.relative_error),

@@ -50,6 +50,8 @@ pub struct RigRecord {
 
 /// How long the node may take to appear and match (a cold start of DDS discovery).
 const DISCOVERY_LIMIT: Duration = Duration::from_secs(60);
+/// Extra time after discovery for the node to match our readers.
+const MATCH_SETTLE: Duration = Duration::from_millis(500);
 /// How long to keep listening after the node exits (reliable resends in flight).
 const FLUSH: Duration = Duration::from_millis(500);
 
@@ -204,13 +206,23 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
             })?));
 
         let matched = async {
+            let [s0, s1, s2, s3] = &stresses;
             futures::join!(
                 speed_out.wait_for_subscription(&node),
                 load_out.wait_for_subscription(&node),
                 trough.wait_for_publisher(&node),
+                film.wait_for_publisher(&node),
+                load_cell.wait_for_publisher(&node),
+                s0.1.wait_for_publisher(&node),
+                s1.1.wait_for_publisher(&node),
+                s2.1.wait_for_publisher(&node),
+                s3.1.wait_for_publisher(&node),
                 diagnostics.wait_for_publisher(&node),
                 resume.wait_for_service(&node),
-            )
+            );
+            // We have seen the node's writers; give its side time to see our readers, or
+            // its first samples go to nobody.
+            tokio::time::sleep(MATCH_SETTLE).await;
         };
         within(
             "the twin node matching the controller",

@@ -312,10 +312,10 @@ impl Trace {
                 "the trace has no trough velocity channel: nothing to align the twin with".into(),
             )
         })?;
-        let sample_period_s = median_step(&trough.time_s)
+        let median_period_s = median_step(&trough.time_s)
             .filter(|d| *d > 0.0)
             .ok_or_else(|| bad(path, "the trace has fewer than two samples".into()))?;
-        let (scene, initial, conditioning_s) = if is_run_log {
+        let (scene, initial, conditioning_s, sample_period_s) = if is_run_log {
             let text = meta.get("scene_toml").ok_or_else(|| {
                 bad(
                     path,
@@ -325,10 +325,12 @@ impl Trace {
             let scene = Scene::from_toml(text)
                 .map_err(|e| bad(path, format!("the run log's scene does not load: {e}")))?;
             let initial = (scene.drive.speed_m_s, scene.drive.load_pa);
+            let period_s = scene.measure.sample_s;
             (
                 TraceScene::Resolved(Box::new(scene)),
                 Some(initial),
                 Some(0.0),
+                period_s,
             )
         } else {
             let scene = meta
@@ -341,7 +343,7 @@ impl Trace {
                 .get("conditioning_s")
                 .map(|t| parse_seconds(path, "conditioning_s", t))
                 .transpose()?;
-            (scene, None, conditioning)
+            (scene, None, conditioning, median_period_s)
         };
         // A run log stamps a sample at the end of its period, an import at its centre (the
         // block-mean convention of DAQ exports): bring both to centres.
