@@ -8,6 +8,9 @@
 //! Starts DDS, so it runs only inside a private network namespace:
 //! `bash tests/ros/bench.sh` (builds, then runs this under `unshare -n`).
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -115,18 +118,7 @@ fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
-    // /proc/net/dev lists the interfaces of this process's network namespace.
-    let interfaces: Vec<String> = std::fs::read_to_string("/proc/net/dev")
-        .unwrap()
-        .lines()
-        .skip(2)
-        .filter_map(|l| l.split(':').next().map(|n| n.trim().to_string()))
-        .collect();
-    assert_eq!(
-        interfaces,
-        ["lo"],
-        "run inside `unshare -n` (bash tests/ros/bench.sh)"
-    );
+    common::require_private_netns();
     let sim_s: f64 = std::env::var("SHEARTWIN_BENCH_SIM_S")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -4,6 +4,8 @@
 //! `unshare -n -- sh -c 'ip link set lo up && ros_node --ignored --exact NAME'`. Each uses its
 //! own ROS_DOMAIN_ID, and the small scene.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -29,22 +31,6 @@ fn python() -> PathBuf {
         p.display()
     );
     p
-}
-
-/// DDS must never leave the machine: refuse to run outside a private network namespace.
-fn require_private_netns() {
-    // /proc/net/dev lists the interfaces of this process's network namespace.
-    let interfaces: Vec<String> = std::fs::read_to_string("/proc/net/dev")
-        .unwrap()
-        .lines()
-        .skip(2)
-        .filter_map(|l| l.split(':').next().map(|n| n.trim().to_string()))
-        .collect();
-    assert_eq!(
-        interfaces,
-        ["lo"],
-        "DDS tests run only inside `unshare -n` (found interfaces {interfaces:?}); use tests/run.sh"
-    );
 }
 
 fn small_scene() -> Scene {
@@ -103,7 +89,7 @@ struct Env {
 
 impl Env {
     fn new(domain: u16) -> Env {
-        require_private_netns();
+        common::require_private_netns();
         let dir =
             std::env::temp_dir().join(format!("sheartwin-ros-{domain}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

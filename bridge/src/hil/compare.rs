@@ -250,7 +250,10 @@ pub fn compare(
                 },
                 exact: a.value == b.value
                     && a.time_s.len() == b.time_s.len()
-                    && a.time_s.iter().zip(&b.time_s).all(|(x, y)| (x - y).abs() < 1e-9),
+                    && a.time_s
+                        .iter()
+                        .zip(&b.time_s)
+                        .all(|(x, y)| (x - y).abs() < 1e-9),
                 failed_segments,
                 max_abs_error: max_of(|c| c.error),
                 max_relative_error: max_of(|c| c.relative_error),

@@ -1,0 +1,274 @@
+//! `sheartwin hil`: the twin driven over ROS 2 with a trace's inputs and judged against its
+//! measurements. The DDS tests are `#[ignore]`d and run by tests/run.sh, each alone inside
+//! its own private network namespace (loopback only), on the small scene and short excerpts.
+//! Bad input is checked before any DDS starts, so those tests run anywhere.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn sheartwin(args: &[&str], domain: u16) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args(args)
+        .current_dir(root())
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .expect("sheartwin runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sheartwin-hil-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn report(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+const CHANNELS: [&str; 8] = [
+    "trough_speed_m_s",
+    "film_thickness_m",
+    "lid_normal_stress_pa",
+    "lid_shear_stress_pa",
+    "bottom_normal_stress_pa",
+    "bottom_shear_stress_pa",
+    "frictional_torque_n_m",
+    "supporting_load_n",
+];
+
+/// The shared virtual-apparatus excerpt (one speed step, 0.4 -> 0.8 m/s at 0.080 s) end to
+/// end over ROS 2 on the small scene; then the twin's own log of that run as a self-trace
+/// (passes exactly), and that log with its film thickness offset beyond the band in the
+/// second hold (fails, naming the channel and the segment).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn hil_follows_a_trace_excerpt_then_passes_its_self_trace_exactly_and_fails_an_offset_one() {
+    common::require_private_netns();
+    let dir = scratch("excerpt");
+    let (r1, p1, run1) = (
+        dir.join("r1.json"),
+        dir.join("p1.png"),
+        dir.join("run1.mcap"),
+    );
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--scene",
+            "scenes/small.toml",
+            "--condition-s",
+            "0.005",
+            "--report",
+            s(&r1),
+            "--plot",
+            s(&p1),
+            "--mcap",
+            s(&run1),
+        ],
+        61,
+    );
+    // The verdict against the virtual apparatus is what it is (README); 2 would be bad input.
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert!(stderr(&o).contains("real-time factor"), "{}", stderr(&o));
+    let r = report(&r1);
+    assert_eq!(r["trace_kind"], "imported");
+    assert_eq!(r["scene"], "small");
+    assert_eq!(r["conditioning_s"], 0.005);
+    // Two holds: 0.4 m/s from the excerpt's start, 0.8 m/s from 0.080 s.
+    let segments = r["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 2, "{segments:?}");
+    assert_eq!(segments[0]["speed_m_s"], 0.4);
+    assert_eq!(segments[1]["speed_m_s"], 0.8);
+    assert!((segments[1]["start_s"].as_f64().unwrap() - 0.080).abs() < 1e-9);
+    for seg in segments {
+        for c in CHANNELS {
+            let ch = &seg["channels"][c];
+            for side in ["trace", "twin"] {
+                assert!(
+                    ch[side]["samples"].as_u64().unwrap() >= 10,
+                    "{c} {side}: {ch}"
+                );
+                assert!(ch[side]["mean"].as_f64().unwrap().is_finite());
+            }
+            assert!(ch["error"].as_f64().unwrap().is_finite());
+        }
+    }
+    // The step went in stamped at its twin time: conditioning + (0.080 - 0.060) s.
+    let step = r["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|i| i["kind"] == "speed" && i["value"] == 0.8)
+        .expect("the speed step was sent");
+    assert!(
+        (step["twin_time_s"].as_f64().unwrap() - 0.025).abs() < 1e-9,
+        "{step}"
+    );
+    // The twin responded to the step, and every sample arrived over ROS 2.
+    assert_eq!(r["followed_inputs"], true);
+    assert_eq!(
+        segments[1]["channels"]["trough_speed_m_s"]["twin"]["mean"],
+        0.8
+    );
+    let expected = r["twin"]["samples_expected"].as_u64().unwrap();
+    assert_eq!(expected, 45);
+    for c in CHANNELS {
+        assert_eq!(r["twin"]["samples_received"][c], expected, "{c}");
+        assert!(r["channels"][c]["verdict"].is_string());
+    }
+    let png = std::fs::read(&p1).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000);
+
+    // The run's own log is a self-trace: same scene, same seed, same inputs -> exact.
+    let r2 = dir.join("r2.json");
+    let o = sheartwin(&["hil", "--trace", s(&run1), "--report", s(&r2)], 61);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r = report(&r2);
+    assert_eq!(r["trace_kind"], "run log");
+    assert_eq!(r["verdict"], "pass");
+    assert_eq!(r["segments"].as_array().unwrap().len(), 2);
+    for c in CHANNELS {
+        assert_eq!(r["channels"][c]["exact"], true, "{c}");
+        assert_eq!(r["channels"][c]["max_abs_error"], 0.0, "{c}");
+    }
+
+    // Offset: the log exported, its film thickness raised 5 % in the second hold, imported
+    // again on the small scene's section, judged with a 1 % band.
+    let csv_dir = dir.join("csv");
+    let o = sheartwin(&["export", s(&run1), "--csv", s(&csv_dir), "--wide"], 61);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let wide = std::fs::read_to_string(csv_dir.join("wide.csv")).unwrap();
+    let mut lines = wide.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (t_col, film_col) = (
+        header.iter().position(|h| *h == "time_s").unwrap(),
+        header
+            .iter()
+            .position(|h| *h == "film_thickness_m")
+            .unwrap(),
+    );
+    let mut offset = header.join(",") + "\n";
+    for line in lines {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        if cells[t_col].parse::<f64>().unwrap() > 0.030 {
+            let film: f64 = cells[film_col].parse().unwrap();
+            cells[film_col] = format!("{:?}", film * 1.05);
+        }
+        offset += &(cells.join(",") + "\n");
+    }
+    let offset_csv = dir.join("offset.csv");
+    std::fs::write(&offset_csv, offset).unwrap();
+    let map = std::fs::read_to_string(root().join("recordings/columns.toml"))
+        .unwrap()
+        .replace("section_length_m = 0.030", "section_length_m = 0.006")
+        .replace("section_width_m = 0.019", "section_width_m = 0.006");
+    let map_file = dir.join("small_section.toml");
+    std::fs::write(&map_file, map).unwrap();
+    let offset_mcap = dir.join("offset.mcap");
+    let o = sheartwin(
+        &[
+            "import",
+            s(&offset_csv),
+            "--out",
+            s(&offset_mcap),
+            "--map",
+            s(&map_file),
+        ],
+        61,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let spec = dir.join("offset.tolerance.toml");
+    let bands: String = CHANNELS
+        .iter()
+        .map(|c| format!("[channels.{c}]\nband_rel = 0.01\n"))
+        .collect();
+    std::fs::write(&spec, format!("settle_s = 0.002\n{bands}")).unwrap();
+    let r3 = dir.join("r3.json");
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            s(&offset_mcap),
+            "--scene",
+            "scenes/small.toml",
+            "--condition-s",
+            "0",
+            "--report",
+            s(&r3),
+        ],
+        61,
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("film_thickness_m (segments [1])"),
+        "{}",
+        stderr(&o)
+    );
+    let r = report(&r3);
+    assert_eq!(r["tolerance"], s(&spec));
+    assert_eq!(r["verdict"], "fail");
+    assert_eq!(r["channels"]["film_thickness_m"]["verdict"], "fail");
+    assert_eq!(
+        r["channels"]["film_thickness_m"]["failed_segments"],
+        serde_json::json!([1])
+    );
+    for c in CHANNELS.iter().filter(|c| **c != "film_thickness_m") {
+        assert_eq!(
+            r["channels"][c]["verdict"], "pass",
+            "{c}: {}",
+            r["channels"][c]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Bad input is refused with exit status 2 and a message naming the problem, before DDS.
+#[test]
+fn bad_input_is_refused_before_any_dds() {
+    let dir = scratch("bad");
+    let missing = dir.join("missing.mcap");
+    let o = sheartwin(&["hil", "--trace", s(&missing)], 0);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("missing.mcap"), "{}", stderr(&o));
+
+    let not_mcap = dir.join("not.mcap");
+    std::fs::write(&not_mcap, "time_s,film\n").unwrap();
+    let o = sheartwin(&["hil", "--trace", s(&not_mcap)], 0);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not an MCAP file"), "{}", stderr(&o));
+
+    let trace = "bridge/tests/data/traceA_excerpt.mcap";
+    let bad_spec = dir.join("bad.toml");
+    std::fs::write(&bad_spec, "[channels.film_mm]\nband_rel = 0.1\n").unwrap();
+    let o = sheartwin(&["hil", "--trace", trace, "--tolerance", s(&bad_spec)], 0);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("channels.film_mm"), "{}", stderr(&o));
+
+    let o = sheartwin(&["hil", "--trace", trace, "--condition-s=-1"], 0);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--condition-s"), "{}", stderr(&o));
+
+    let o = sheartwin(&["hil", "--trace", trace, "--set", "cell.length_m=-1"], 0);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cell.length_m"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
