@@ -138,6 +138,28 @@ fn hil_follows_a_trace_excerpt_then_passes_its_self_trace_exactly_and_fails_an_o
     let png = std::fs::read(&p1).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000);
 
+    // Judging the run's log offline gives the same comparison as the run over ROS 2 did.
+    let r1b = dir.join("r1b.json");
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--condition-s",
+            "0.005",
+            "--compare-log",
+            s(&run1),
+            "--report",
+            s(&r1b),
+        ],
+        61,
+    );
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let offline = report(&r1b);
+    for key in ["segments", "channels", "verdict", "followed_inputs"] {
+        assert_eq!(offline[key], r[key], "{key}");
+    }
+
     // The run's own log is a self-trace: same scene, same seed, same inputs -> exact.
     let r2 = dir.join("r2.json");
     let o = sheartwin(&["hil", "--trace", s(&run1), "--report", s(&r2)], 61);

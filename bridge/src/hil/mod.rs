@@ -62,6 +62,10 @@ pub struct HilArgs {
     /// ROS 2 namespace of the twin node.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
+    /// Judge the run log of an earlier `hil` run (its `--mcap`) instead of running the twin:
+    /// a new tolerance spec on a long run, at no cost. Give the same `--condition-s`.
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["scene", "sets", "mcap"])]
+    pub compare_log: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -75,8 +79,9 @@ struct InputRow {
 #[derive(Debug, Serialize)]
 struct TwinRun {
     sim_s: f64,
-    wall_s: f64,
-    real_time_factor: f64,
+    /// Absent when an earlier run's log was judged (`--compare-log`).
+    wall_s: Option<f64>,
+    real_time_factor: Option<f64>,
     samples_expected: u64,
     samples_received: BTreeMap<&'static str, usize>,
 }
@@ -174,11 +179,10 @@ fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
     plan
 }
 
-/// The twin's samples on the trace's clock: stamps (sample ends) to sample centres, then
-/// shifted by the conditioning; samples outside the trace's span dropped.
+/// The twin's samples (at sample centres, twin time) on the trace's clock: shifted by the
+/// conditioning; samples outside the trace's span dropped.
 fn on_trace_clock(
     twin: BTreeMap<Quantity, Series>,
-    sample_s: f64,
     conditioning_s: f64,
     trace: &Trace,
 ) -> BTreeMap<Quantity, Series> {
@@ -188,7 +192,7 @@ fn on_trace_clock(
                 .time_s
                 .iter()
                 .zip(&s.value)
-                .map(|(t, v)| (t - 0.5 * sample_s - conditioning_s + trace.start_s, *v))
+                .map(|(t, v)| (t - conditioning_s + trace.start_s, *v))
                 .filter(|(t, _)| *t >= trace.start_s - 1e-12 && *t <= trace.end_s)
                 .collect();
             pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -201,42 +205,19 @@ fn on_trace_clock(
         .collect()
 }
 
-pub fn run(args: HilArgs) -> Result<(), BridgeError> {
-    let trace = Trace::read(&args.trace)?;
-    let tolerance = match &args.tolerance {
-        Some(p) => Tolerance::read(p)?,
-        None => {
-            let beside = Tolerance::beside(&args.trace);
-            if beside.exists() {
-                Tolerance::read(&beside)?
-            } else {
-                Tolerance::within_spread()
-            }
-        }
-    };
-    let (scene, scene_source) = resolve_scene(&args, &trace)?;
-    let conditioning_s = args.condition_s.or(trace.conditioning_s).unwrap_or(0.0);
-    if !(conditioning_s.is_finite() && (0.0..=100.0).contains(&conditioning_s)) {
-        return Err(BridgeError::Usage(format!(
-            "--condition-s {conditioning_s}: must be in [0, 100] s"
-        )));
-    }
-    let inputs = setpoint_plan(&trace, conditioning_s);
-    let duration_s = conditioning_s + (trace.end_s - trace.start_s);
+/// Runs the twin over ROS 2 under the trace's inputs: its samples at sample centres, and
+/// the wall time.
+fn run_twin(
+    args: &HilArgs,
+    scene: &Scene,
+    inputs: &[InputRow],
+    duration_s: f64,
+) -> Result<(BTreeMap<Quantity, Series>, f64), BridgeError> {
     let scene_file =
         std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", std::process::id()));
-    let scene_toml = toml::to_string(&scene)
+    let scene_toml = toml::to_string(scene)
         .map_err(|e| BridgeError::Usage(format!("scene does not serialise to TOML: {e}")))?;
     std::fs::write(&scene_file, scene_toml).map_err(|e| BridgeError::io(&scene_file, e))?;
-    eprintln!(
-        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
-        args.trace.display(),
-        if trace.is_run_log { "a run log" } else { "imported" },
-        trace.segments().len(),
-        trace.end_s - trace.start_s,
-        scene.name,
-        tolerance.source
-    );
     let plan = rig::RigPlan {
         scene_file: scene_file.clone(),
         namespace: args.namespace.clone(),
@@ -256,23 +237,80 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
     };
     let record = rig::drive(&plan);
     let _ = std::fs::remove_file(&scene_file);
-    let record = record?;
-    let samples_received = record
-        .series
+    let mut record = record?;
+    // Stamps are sample ends.
+    let half = 0.5 * scene.measure.sample_s;
+    for s in record.series.values_mut() {
+        for t in &mut s.time_s {
+            *t -= half;
+        }
+    }
+    Ok((record.series, record.wall_s))
+}
+
+pub fn run(args: HilArgs) -> Result<(), BridgeError> {
+    let trace = Trace::read(&args.trace)?;
+    let tolerance = match &args.tolerance {
+        Some(p) => Tolerance::read(p)?,
+        None => {
+            let beside = Tolerance::beside(&args.trace);
+            if beside.exists() {
+                Tolerance::read(&beside)?
+            } else {
+                Tolerance::within_spread()
+            }
+        }
+    };
+    let earlier = args.compare_log.as_deref().map(Trace::read).transpose()?;
+    let (scene, scene_source) = match &earlier {
+        Some(Trace {
+            scene: TraceScene::Resolved(scene),
+            ..
+        }) => (
+            scene.as_ref().clone(),
+            "the judged run log's resolved scene".to_string(),
+        ),
+        Some(_) => {
+            return Err(BridgeError::Usage(
+                "--compare-log: not a run log of the twin (no `sheartwin` metadata)".into(),
+            ))
+        }
+        None => resolve_scene(&args, &trace)?,
+    };
+    let conditioning_s = args.condition_s.or(trace.conditioning_s).unwrap_or(0.0);
+    if !(conditioning_s.is_finite() && (0.0..=100.0).contains(&conditioning_s)) {
+        return Err(BridgeError::Usage(format!(
+            "--condition-s {conditioning_s}: must be in [0, 100] s"
+        )));
+    }
+    let inputs = setpoint_plan(&trace, conditioning_s);
+    let duration_s = conditioning_s + (trace.end_s - trace.start_s);
+    eprintln!(
+        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
+        args.trace.display(),
+        if trace.is_run_log { "a run log" } else { "imported" },
+        trace.segments().len(),
+        trace.end_s - trace.start_s,
+        scene.name,
+        tolerance.source
+    );
+    let (twin, wall_s) = match earlier {
+        Some(t) => (t.series, None),
+        None => {
+            let (series, wall_s) = run_twin(&args, &scene, &inputs, duration_s)?;
+            (series, Some(wall_s))
+        }
+    };
+    let samples_received = twin
         .iter()
         .map(|(q, s)| (q.key(), s.time_s.len()))
         .collect();
-    let twin = on_trace_clock(
-        record.series,
-        scene.measure.sample_s,
-        conditioning_s,
-        &trace,
-    );
+    let twin = on_trace_clock(twin, conditioning_s, &trace);
     let comparison = compare::compare(&trace, &twin, &tolerance);
     let run = TwinRun {
         sim_s: duration_s,
-        wall_s: record.wall_s,
-        real_time_factor: duration_s / record.wall_s.max(1e-9),
+        wall_s,
+        real_time_factor: wall_s.map(|w| duration_s / w.max(1e-9)),
         samples_expected: (duration_s / scene.measure.sample_s).round() as u64,
         samples_received,
     };
@@ -355,12 +393,20 @@ fn print_summary(r: &Report) {
             missing.join(", ")
         );
     }
+    let speed = match (r.twin.real_time_factor, r.twin.wall_s) {
+        (Some(f), Some(w)) => format!(
+            "real-time factor {f:.3e} ({:.3} s sim in {w:.1} s wall)",
+            r.twin.sim_s
+        ),
+        _ => "an earlier run judged (no real-time factor)".into(),
+    };
     eprintln!(
-        "sheartwin hil: verdict {}; twin followed every input: {}; real-time factor {:.3e} ({:.3} s sim in {:.1} s wall)",
+        "sheartwin hil: verdict {}; twin followed every input: {}; {speed}",
         r.comparison.verdict.to_uppercase(),
-        if r.comparison.followed_inputs { "yes" } else { "NO" },
-        r.twin.real_time_factor,
-        r.twin.sim_s,
-        r.twin.wall_s
+        if r.comparison.followed_inputs {
+            "yes"
+        } else {
+            "NO"
+        },
     );
 }
