@@ -4,6 +4,7 @@ mod continuum_cmd;
 mod error;
 mod export_cmd;
 mod figures;
+mod import_cmd;
 mod mcap_log;
 mod node;
 mod record_cmd;
@@ -42,6 +43,8 @@ enum Command {
     Recover(recover_cmd::RecoverArgs),
     /// Export an MCAP log as CSV (one file per channel, or one wide table).
     Export(export_cmd::ExportArgs),
+    /// Import a lab's DAQ export (CSV) as an MCAP trace in the node's channel table.
+    Import(import_cmd::ImportArgs),
 }
 
 fn main() {
@@ -54,6 +57,7 @@ fn main() {
         Some(Command::Record(args)) => record_cmd::run(args),
         Some(Command::Recover(args)) => recover_cmd::run(args),
         Some(Command::Export(args)) => export_cmd::run(args),
+        Some(Command::Import(args)) => import_cmd::run(args),
         // The main job: the ROS 2 node on the default scene.
         None => node::run(node::RunArgs::main_job()),
     };

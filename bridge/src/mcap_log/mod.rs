@@ -231,14 +231,33 @@ impl McapLog {
     /// Creates `path` (and its parent folders) and writes header, schemas, channels and the
     /// metadata records, so even a run killed at once leaves them readable.
     pub fn create(path: &Path, info: &RunInfo) -> Result<McapLog, BridgeError> {
+        McapLog::create_with(
+            path,
+            &info.namespace,
+            vec![(RUN_METADATA, info.metadata())],
+            info.reproducible,
+        )
+    }
+
+    /// As [`McapLog::create`], for any log in the node's channel table under `namespace`
+    /// (a run, an imported trace): `records` are written as metadata records, followed by
+    /// rosbag2's own. `reproducible` pins the library name to `sheartwin`, sets
+    /// `publish_time` = `log_time` and closes chunks by size only, so the same messages give
+    /// the same bytes.
+    pub fn create_with(
+        path: &Path,
+        namespace: &str,
+        records: Vec<(&str, BTreeMap<String, String>)>,
+        reproducible: bool,
+    ) -> Result<McapLog, BridgeError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| BridgeError::io(dir, e))?;
         }
         let file = File::create(path).map_err(|e| BridgeError::io(path, e))?;
-        let library = if info.reproducible {
+        let library = if reproducible {
             "sheartwin".to_string()
         } else {
-            format!("sheartwin {}", info.version)
+            format!("sheartwin {VERSION}")
         };
         let options = WriteOptions::new()
             .profile(PROFILE)
@@ -267,20 +286,15 @@ impl McapLog {
             let id = writer
                 .add_channel(
                     schema_id,
-                    &c.resolve(&info.namespace),
+                    &c.resolve(namespace),
                     MESSAGE_ENCODING,
                     &metadata,
                 )
                 .map_err(write_err)?;
             channels.push((c.id, id, 0, 0));
         }
-        for (name, metadata) in [
-            (RUN_METADATA, info.metadata()),
-            (
-                ROSBAG2_METADATA,
-                BTreeMap::from([("ROS_DISTRO".to_string(), ROS_DISTRO.to_string())]),
-            ),
-        ] {
+        let rosbag2 = BTreeMap::from([("ROS_DISTRO".to_string(), ROS_DISTRO.to_string())]);
+        for (name, metadata) in records.into_iter().chain([(ROSBAG2_METADATA, rosbag2)]) {
             writer
                 .write_metadata(&Metadata {
                     name: name.to_string(),
@@ -294,7 +308,7 @@ impl McapLog {
             writer,
             channels,
             chunk_opened: None,
-            reproducible: info.reproducible,
+            reproducible,
             latest_ns: 0,
             failed: None,
         })
