@@ -246,13 +246,17 @@ pub fn read_trace(path: &Path, mapping: &Mapping) -> Result<Trace, BridgeError> 
             let value = mapping::parse_si(cell, c.unit).map_err(|r| at(&c.column, r))?;
             match c.quantity {
                 Quantity::Time => {
-                    // ROS 2 stamps hold seconds in an int32.
-                    if !(0.0..f64::from(i32::MAX)).contains(&value) {
+                    if value < 0.0 {
                         return Err(at(
                             &c.column,
-                            format!(
-                                "time {value} s is outside [0, 2^31) s (trace time 0 is the Unix epoch; negative times are refused)"
-                            ),
+                            format!("negative time {value} s (trace time 0 is the Unix epoch)"),
+                        ));
+                    }
+                    // ROS 2 stamps hold seconds in an int32.
+                    if value >= f64::from(i32::MAX) {
+                        return Err(at(
+                            &c.column,
+                            format!("time {value} s is past what a ROS 2 stamp holds (2^31 s)"),
                         ));
                     }
                     let ns = sim_log_time_ns(value);
