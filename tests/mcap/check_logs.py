@@ -5,7 +5,8 @@
 Checks: every message decodes to what the twin reported (its samples, written as a JSON
 sidecar by `sheartwin record`), summary, statistics, chunk indexes, QoS and metadata; the golden
 file opens; a run killed with SIGKILL is recovered and read; export writes the CSVs; bad input
-gives a clear error and never a panic.
+gives a clear error and never a panic; the imported traces in recordings/ decode with both readers
+and hold their CSVs' values.
 """
 
 import csv
@@ -290,5 +291,43 @@ def _():
     # Cut inside its schemas: nothing to keep, and recover says so without failing.
     r = sheartwin("recover", str(half), "--out", str(SCRATCH / "half_fixed.mcap"))
     assert "recovered 0 messages" in r.stderr, r.stderr
+
+@check("recordings: both readers decode every message of the imported traces, CSV values")
+def _():
+    area = 0.030 * 0.019
+    for name in ["traceA_speed_steps", "traceB_load_steps"]:
+        trace = ROOT / "recordings" / f"{name}.mcap"
+        _, summary, meta, msgs = read_mcap(trace)
+        assert meta["trace"]["source"] == f"{name}.csv" and meta["rosbag2"]["ROS_DISTRO"] == "kilted"
+        _, rmsgs = read_rosbags(trace)
+        assert len(rmsgs) == len(msgs) == summary.statistics.message_count
+        with open(ROOT / "recordings" / f"{name}.csv") as f:
+            rows = {round(float(r["time_s"]) * 1e9): {k: float(v) for k, v in r.items()}
+                    for r in csv.DictReader(f)}
+        assert int(meta["trace"]["rows"]) == len(rows)
+        want = {
+            "trough/velocity": lambda r: {"twist.linear.x": r["trough_speed_m_s"]},
+            "film/thickness": lambda r: {"range": f32(r["film_thickness_m"])},
+            "lid/load_cell": lambda r: {"wrench.force.z": r["supporting_load_n"],
+                                        "wrench.torque.z": r["frictional_torque_n_m"]},
+            "section/lid_force": lambda r: {"wrench.force.x": r["lid_shear_force_n"],
+                                            "wrench.force.z": r["lid_normal_force_n"]},
+            "section/bottom_force": lambda r: {"wrench.force.x": -r["bottom_shear_force_n"],
+                                               "wrench.force.z": -r["bottom_normal_force_n"]},
+            "lid/normal_stress": lambda r: {"fluid_pressure": r["lid_normal_force_n"] / area},
+            "bottom/shear_stress": lambda r: {"fluid_pressure": r["bottom_shear_force_n"] / area},
+        }
+        checked = 0
+        for topic, _, log_time, publish_time, m in msgs:
+            assert publish_time == log_time, topic
+            if topic.endswith("/setpoint/speed") or topic.endswith("/setpoint/load"):
+                assert log_time not in rows, f"{topic}: a setpoint at a row time"
+                continue
+            row = rows[log_time]
+            for field_name, value in want.get(topic.removeprefix(NS + "/"), lambda r: {})(row).items():
+                assert field(m, field_name) == value, (name, topic, field_name, log_time)
+                checked += 1
+        assert checked == 10 * len(rows), checked
+
 
 print(f"mcap logs: {len(passed)} passed, 0 failed")
