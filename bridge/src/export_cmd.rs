@@ -292,8 +292,9 @@ fn write(path: &Path, text: &str) -> Result<(), BridgeError> {
 }
 
 /// One row per DAQ stamp (the `/clock` stamps); each channel's value at that stamp, empty
-/// where it has none. The load setpoint is the scene's, then each in-range `setpoint/load`
-/// from its effective time on (its stamp, or its arrival when stamped zero or earlier).
+/// where it has none. The load setpoint is the scene's (an imported trace has none, but a
+/// `setpoint/load` at its start), then each in-range `setpoint/load` from its effective time
+/// on (its stamp, or its arrival when stamped zero or earlier).
 fn wide_table(
     tables: &BTreeMap<String, (ChannelId, Vec<Row>)>,
     initial_load_pa: Option<f64>,

@@ -560,3 +560,40 @@ supporting_load = { column = "support", unit = "N" }
     let mapping = &metadata(&lab, "trace")["column_mapping"];
     assert!(mapping.contains("unit = \"mm/s\""), "{mapping}");
 }
+
+#[test]
+fn tolerance_specs_name_only_known_channels_and_keys() {
+    let channels = [
+        "trough_speed_m_s",
+        "film_thickness_m",
+        "lid_normal_stress_pa",
+        "lid_shear_stress_pa",
+        "bottom_normal_stress_pa",
+        "bottom_shear_stress_pa",
+        "frictional_torque_n_m",
+        "supporting_load_n",
+    ];
+    for name in ["traceA_speed_steps", "traceB_load_steps"] {
+        let path = repo().join(format!("recordings/{name}.tolerance.toml"));
+        let spec: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+        let keys: Vec<&str> = spec.keys().map(String::as_str).collect();
+        assert_eq!(keys, ["channels", "settle_s"], "{name}");
+        assert!(spec["settle_s"].as_float().unwrap() >= 0.0);
+        for (channel, band) in spec["channels"].as_table().unwrap() {
+            assert!(channels.contains(&channel.as_str()), "{name}: {channel}");
+            let band = band.as_table().unwrap();
+            for key in ["band_rel", "band_abs", "spread_k"] {
+                assert!(
+                    band[key].as_float().unwrap() >= 0.0,
+                    "{name}: {channel}.{key}"
+                );
+            }
+            for key in band.keys() {
+                assert!(
+                    ["band_rel", "band_abs", "spread_k", "settle_s"].contains(&key.as_str()),
+                    "{name}: {channel}.{key}"
+                );
+            }
+        }
+    }
+}
