@@ -42,7 +42,7 @@ use msgs::types::{FluidPressure, Header, Time, Twist, TwistStamped, Vector3};
 use twin::scene::{LOAD_RANGE_PA, SPEED_RANGE_M_S};
 use twin::{DaqSample, WallReading};
 
-pub use mapping::{Mapping, Quantity};
+use mapping::{Mapping, Quantity};
 
 use crate::mcap_log::{sim_log_time_ns, McapLog};
 use crate::node::wire::{daq_messages, WireGeometry};
