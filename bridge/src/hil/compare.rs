@@ -26,7 +26,12 @@ impl HoldStats {
         if n < 2 {
             return None;
         }
-        let mean = values.iter().sum::<f64>() / n as f64;
+        // A held value is reported exactly, not as its rounded sum over n.
+        let mean = if values.iter().all(|v| *v == values[0]) {
+            values[0]
+        } else {
+            values.iter().sum::<f64>() / n as f64
+        };
         let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
         let sd = var.sqrt();
         let r1 = if var > 0.0 {
