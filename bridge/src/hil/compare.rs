@@ -108,7 +108,7 @@ pub struct Comparison {
     pub verdict: &'static str,
 }
 
-fn window<'a>(s: &'a Series, from_s: f64, to_s: f64) -> (Vec<f64>, Vec<f64>) {
+fn window(s: &Series, from_s: f64, to_s: f64) -> (Vec<f64>, Vec<f64>) {
     s.time_s
         .iter()
         .zip(&s.value)

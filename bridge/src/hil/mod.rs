@@ -153,8 +153,7 @@ fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
         let first = trace
             .inputs
             .iter()
-            .filter(|i| i.kind == kind && i.time_s <= trace.start_s + eps)
-            .last();
+            .rfind(|i| i.kind == kind && i.time_s <= trace.start_s + eps);
         if let Some(i) = first {
             plan.push(InputRow {
                 kind: kind.name(),
