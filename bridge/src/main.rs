@@ -8,6 +8,7 @@ mod mcap_log;
 mod node;
 mod record_cmd;
 mod recover_cmd;
+mod replay_cmd;
 mod scene_file;
 mod simulate;
 
@@ -42,6 +43,8 @@ enum Command {
     Recover(recover_cmd::RecoverArgs),
     /// Export an MCAP log as CSV (one file per channel, or one wide table).
     Export(export_cmd::ExportArgs),
+    /// Publish an MCAP log on ROS 2 again, paced by its log time, with /clock (like `ros2 bag play --clock`).
+    Replay(replay_cmd::ReplayArgs),
 }
 
 fn main() {
@@ -54,6 +57,7 @@ fn main() {
         Some(Command::Record(args)) => record_cmd::run(args),
         Some(Command::Recover(args)) => recover_cmd::run(args),
         Some(Command::Export(args)) => export_cmd::run(args),
+        Some(Command::Replay(args)) => replay_cmd::run(args),
         // The main job: the ROS 2 node on the default scene.
         None => node::run(node::RunArgs::main_job()),
     };

@@ -1,9 +1,11 @@
-//! Reading our logs back (recover, export): whole files in memory, every failure a clear
-//! error naming the file.
+//! Reading our logs back (recover, export, replay): whole files in memory, every failure a
+//! clear error naming the file.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use mcap::{McapError, Message, MessageStream, Summary, MAGIC};
+use msgs::channels::{Durability, Qos, Reliability};
 
 use crate::BridgeError;
 
@@ -66,7 +68,7 @@ pub fn metadata(
     bytes: &[u8],
     summary: &Summary,
     name: &str,
-) -> Result<Option<std::collections::BTreeMap<String, String>>, BridgeError> {
+) -> Result<Option<BTreeMap<String, String>>, BridgeError> {
     match summary.metadata_indexes.iter().find(|i| i.name == name) {
         Some(index) => {
             let record = mcap::read::metadata(bytes, index).map_err(|e| read_error(path, e))?;
@@ -74,4 +76,80 @@ pub fn metadata(
         }
         None => Ok(None),
     }
+}
+
+/// rmw's default keep-last depth for `keep_all` or depth 0: history never affects matching,
+/// and a deep queue keeps a slow subscriber from losing what a keep-all publisher kept.
+const KEEP_ALL_DEPTH: usize = 1000;
+
+/// The first profile of an `offered_qos_profiles` YAML (the inverse of [`super::qos_yaml`]):
+/// history, depth, reliability and durability, as the rmw integers we (and rosbag2 up to
+/// Iron) write or as the names Jazzy and later write (`keep_last`, `reliable`, ...).
+/// `system_default` is the rmw default for a publisher (reliable, volatile), `best_available`
+/// the highest level (reliable, transient local). `Ok(None)`: no profile (an empty
+/// sequence, as rosbag2 writes for a topic recorded without publishers).
+pub fn offered_qos(yaml: &str) -> Result<Option<Qos>, String> {
+    let mut fields = BTreeMap::new();
+    let mut profiles = 0;
+    for line in yaml.lines().filter(|l| !l.trim().is_empty()) {
+        let line = match line.strip_prefix("- ") {
+            Some(rest) => {
+                profiles += 1;
+                rest
+            }
+            // Nested keys (durations' sec/nsec) are deeper than two spaces.
+            None => match line.strip_prefix("  ") {
+                Some(rest) if !rest.starts_with(' ') => rest,
+                _ => continue,
+            },
+        };
+        if profiles > 1 {
+            break;
+        }
+        if let Some((key, value)) = line.split_once(':') {
+            let value = value.trim().trim_matches(|c| c == '"' || c == '\'');
+            fields.insert(key.trim().to_string(), value.to_string());
+        }
+    }
+    if profiles == 0 {
+        return match yaml.trim() {
+            "" | "[]" => Ok(None),
+            _ => Err("not a YAML sequence of QoS profiles".into()),
+        };
+    }
+    let field = |key: &str| {
+        fields
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| format!("QoS profile without `{key}`"))
+    };
+    let bad = |key: &str, value: &str| format!("QoS `{key}: {value}` not understood");
+    let keep_all = match field("history")? {
+        "0" | "system_default" | "1" | "keep_last" => false,
+        "2" | "keep_all" => true,
+        other => return Err(bad("history", other)),
+    };
+    let depth = match fields.get("depth") {
+        Some(d) => d.parse::<usize>().map_err(|_| bad("depth", d))?,
+        None => 0,
+    };
+    let reliability = match field("reliability")? {
+        "0" | "system_default" | "1" | "reliable" | "4" | "best_available" => Reliability::Reliable,
+        "2" | "best_effort" => Reliability::BestEffort,
+        other => return Err(bad("reliability", other)),
+    };
+    let durability = match field("durability")? {
+        "1" | "transient_local" | "4" | "best_available" => Durability::TransientLocal,
+        "0" | "system_default" | "2" | "volatile" => Durability::Volatile,
+        other => return Err(bad("durability", other)),
+    };
+    Ok(Some(Qos {
+        reliability,
+        durability,
+        depth: if keep_all || depth == 0 {
+            KEEP_ALL_DEPTH
+        } else {
+            depth
+        },
+    }))
 }

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use mcap::{MessageStream, Summary};
-use msgs::channels::{channel, ChannelId, CHANNELS};
+use msgs::channels::{channel, ChannelId, Durability, Qos, Reliability, CHANNELS};
 use msgs::types::WrenchStamped;
 
 use super::*;
@@ -203,6 +203,44 @@ fn bad_input_is_a_clear_error() {
             assert!(err.to_string().contains(says), "{err}");
         }
     }
+}
+
+#[test]
+fn offered_qos_reads_what_we_write_and_what_newer_rosbag2_writes() {
+    for row in CHANNELS {
+        assert_eq!(read::offered_qos(&qos_yaml(&row.qos)), Ok(Some(row.qos)));
+    }
+    // rosbag2 Jazzy and later: names, infinite durations, one profile per publisher.
+    let infinite = "\n    sec: 9223372036\n    nsec: 854775807";
+    let names = format!(
+        "- history: keep_last\n  depth: 5\n  reliability: best_effort\n  durability: transient_local\n  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: automatic\n  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false\n- history: keep_last\n  depth: 7\n  reliability: reliable\n  durability: volatile"
+    );
+    let best_effort = Qos {
+        reliability: Reliability::BestEffort,
+        durability: Durability::TransientLocal,
+        depth: 5,
+    };
+    assert_eq!(read::offered_qos(&names), Ok(Some(best_effort)));
+    let keep_all = "- history: keep_all\n  depth: 0\n  reliability: system_default\n  durability: system_default";
+    assert_eq!(
+        read::offered_qos(keep_all).unwrap().unwrap(),
+        Qos {
+            reliability: Reliability::Reliable,
+            durability: Durability::Volatile,
+            depth: 1000,
+        }
+    );
+    assert_eq!(read::offered_qos(""), Ok(None));
+    assert_eq!(read::offered_qos("[]\n"), Ok(None));
+    assert!(read::offered_qos("history: 1").is_err());
+    assert!(
+        read::offered_qos("- history: 1\n  depth: 1\n  reliability: 9\n  durability: 2")
+            .unwrap_err()
+            .contains("reliability: 9")
+    );
+    assert!(read::offered_qos("- depth: 1")
+        .unwrap_err()
+        .contains("history"));
 }
 
 #[test]

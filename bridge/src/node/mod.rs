@@ -7,7 +7,7 @@
 //! turns samples into messages, so a slow subscriber never stalls the simulation and a
 //! stalled simulation never blocks ROS.
 
-mod ros;
+pub(crate) mod ros;
 mod setpoints;
 mod sim;
 pub(crate) mod wire;
@@ -91,7 +91,7 @@ impl RunArgs {
 }
 
 /// How long the node stays up after its last sample so reliable writers can resend.
-const FLUSH: Duration = Duration::from_millis(300);
+pub(crate) const FLUSH: Duration = Duration::from_millis(300);
 
 pub fn run(args: RunArgs) -> Result<(), BridgeError> {
     if let Some(d) = args.duration {

@@ -68,7 +68,7 @@ pub fn context(domain: u16, networks: Option<Vec<IpAddr>>) -> Result<Context, Br
     Context::from_domain_participant(participant).map_err(|e| ros_err("ROS 2 context", e))
 }
 
-fn qos_profile(q: &Qos) -> QosProfile {
+pub(crate) fn qos_profile(q: &Qos) -> QosProfile {
     let base = QosProfile::publisher_default().history(History::KeepLast { depth: q.depth });
     let base = match q.reliability {
         // Fail instead of waiting: a slow subscriber must never stall the publish path.
@@ -81,7 +81,7 @@ fn qos_profile(q: &Qos) -> QosProfile {
     })
 }
 
-fn type_name(full: &str) -> Result<MessageTypeName, BridgeError> {
+pub(crate) fn type_name(full: &str) -> Result<MessageTypeName, BridgeError> {
     match full.split('/').collect::<Vec<_>>().as_slice() {
         [pkg, "msg", ty] => Ok(MessageTypeName::new(pkg, ty)),
         _ => Err(BridgeError::Ros(format!("bad message type name {full}"))),

@@ -1,0 +1,546 @@
+//! `sheartwin replay`: a log back on ROS 2, as `ros2 bag play --clock` would play it: the
+//! recorded topics, types and QoS, in `log_time` order, paced by log time over `--rate`.
+//!
+//! Everything about the file is checked before DDS starts: the file itself (as export checks
+//! it), every channel's type (one of the channel table's, else an error naming topic and
+//! type), QoS, filters, remaps, and that every message decodes with our msgs types. Each
+//! message is then decoded again and published typed, so what a subscriber gets is what the
+//! node published live.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use crossbeam_channel::{Receiver, RecvTimeoutError};
+use msgs::cdr::{from_cdr, to_cdr};
+use msgs::channels::{ChannelId, Qos, CHANNELS, DEFAULT_NAMESPACE};
+use msgs::types::{
+    Clock, DiagnosticArray, FluidPressure, Log, Range, RelativeHumidity, Temperature, Time,
+    TwistStamped, WrenchStamped,
+};
+use msgs::{schema, MsgsError, RosMessage};
+use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher};
+
+use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
+use crate::node::ros;
+use crate::BridgeError;
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// The log: a complete MCAP file (a run log, a record, an imported trace).
+    pub file: PathBuf,
+    /// Playback speed: log time runs RATE times as fast as wall time (> 0; a large rate is
+    /// as good as flat out).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Play the log again and again until Ctrl-C.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Skip the first SECONDS of the log, counted from its first message.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    pub start: f64,
+    /// Replay only these recorded topics (default: every topic with messages).
+    #[arg(long, num_args = 1.., value_name = "TOPIC")]
+    pub topics: Vec<String>,
+    /// Publish the recorded topic FROM on TO instead (repeatable).
+    #[arg(long = "remap", value_name = "FROM:=TO")]
+    pub remaps: Vec<String>,
+    /// Seconds between creating the publishers and the first message, for discovery.
+    #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+    pub delay: f64,
+    /// Before the delay, wait (until Ctrl-C) until every replayed topic has a subscriber.
+    #[arg(long)]
+    pub wait_for_subscribers: bool,
+}
+
+/// A typed publisher fed with recorded CDR bytes.
+trait Republish {
+    /// Decodes the bytes as its message type and publishes the message; `Ok(false)` when
+    /// DDS refused it.
+    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError>;
+    fn subscriptions(&self, node: &Node) -> usize;
+}
+
+impl<M: RosMessage> Republish for Publisher<M> {
+    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError> {
+        Ok(self.publish(from_cdr::<M>(cdr)?).is_ok())
+    }
+
+    fn subscriptions(&self, node: &Node) -> usize {
+        self.get_subscription_count(node)
+    }
+}
+
+/// A message type replay can decode and publish.
+#[derive(Clone, Copy)]
+struct ReplayType {
+    name: &'static str,
+    decodes: fn(&[u8]) -> Result<(), MsgsError>,
+    publisher: fn(&mut Node, &Name, &Qos) -> Result<Box<dyn Republish>, BridgeError>,
+}
+
+fn decodes<M: RosMessage>(cdr: &[u8]) -> Result<(), MsgsError> {
+    from_cdr::<M>(cdr).map(drop)
+}
+
+fn publisher<M: RosMessage>(
+    node: &mut Node,
+    topic: &Name,
+    qos: &Qos,
+) -> Result<Box<dyn Republish>, BridgeError> {
+    let ros_err = |e: &dyn std::fmt::Debug| BridgeError::Ros(format!("{topic}: {e:?}"));
+    let qos = ros::qos_profile(qos);
+    let t = node
+        .create_topic(topic, ros::type_name(M::TYPE_NAME)?, &qos)
+        .map_err(|e| ros_err(&e))?;
+    let p: Publisher<M> = node
+        .create_publisher(&t, Some(qos))
+        .map_err(|e| ros_err(&e))?;
+    Ok(Box::new(p))
+}
+
+fn replay_type<M: RosMessage>() -> ReplayType {
+    ReplayType {
+        name: M::TYPE_NAME,
+        decodes: decodes::<M>,
+        publisher: publisher::<M>,
+    }
+}
+
+/// Every message type of the channel table.
+fn replay_types() -> [ReplayType; 9] {
+    [
+        replay_type::<TwistStamped>(),
+        replay_type::<Range>(),
+        replay_type::<WrenchStamped>(),
+        replay_type::<FluidPressure>(),
+        replay_type::<RelativeHumidity>(),
+        replay_type::<Temperature>(),
+        replay_type::<Clock>(),
+        replay_type::<DiagnosticArray>(),
+        replay_type::<Log>(),
+    ]
+}
+
+/// One published topic: a recorded channel (maybe remapped), or the `/clock` made from the
+/// log times.
+struct Track {
+    /// The recorded topic; `None` for the `/clock` made from log times.
+    recorded: Option<String>,
+    topic: Name,
+    ty: ReplayType,
+    qos: Qos,
+}
+
+struct Outgoing<'a> {
+    log_time_ns: u64,
+    track: usize,
+    cdr: Cow<'a, [u8]>,
+}
+
+/// What replay publishes, checked in full before any DDS starts.
+struct Plan<'a> {
+    tracks: Vec<Track>,
+    /// In `log_time` order (file order among equal times), after `--start` and `--topics`.
+    messages: Vec<Outgoing<'a>>,
+    /// The log time that wall time 0 of each pass corresponds to: first message + `--start`.
+    origin_ns: u64,
+}
+
+impl Plan<'_> {
+    fn span_s(&self) -> f64 {
+        self.messages
+            .last()
+            .map_or(0.0, |m| (m.log_time_ns - self.origin_ns) as f64 / 1e9)
+    }
+}
+
+fn usage(text: String) -> BridgeError {
+    BridgeError::Usage(text)
+}
+
+fn seconds(flag: &str, value: f64, zero_ok: bool) -> Result<(), BridgeError> {
+    if value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0)) {
+        Ok(())
+    } else {
+        let want = if zero_ok { ">= 0" } else { "> 0" };
+        Err(usage(format!(
+            "{flag} {value}: must be a finite number {want}"
+        )))
+    }
+}
+
+/// `FROM:=TO` pairs; TO must be an absolute ROS 2 topic name.
+fn parse_remaps(remaps: &[String]) -> Result<BTreeMap<String, String>, BridgeError> {
+    let mut out = BTreeMap::new();
+    for r in remaps {
+        let bad = |why: &str| usage(format!("--remap {r}: {why}"));
+        let (from, to) = r.split_once(":=").ok_or_else(|| bad("expected FROM:=TO"))?;
+        if from.is_empty() || to.is_empty() {
+            return Err(bad("expected FROM:=TO"));
+        }
+        if !to.starts_with('/') {
+            return Err(bad("TO must be an absolute topic name (starting with /)"));
+        }
+        Name::parse(to).map_err(|e| bad(&format!("{to} is not a ROS 2 topic name: {e:?}")))?;
+        if out.insert(from.to_string(), to.to_string()).is_some() {
+            return Err(bad(&format!("{from} is remapped twice")));
+        }
+    }
+    Ok(out)
+}
+
+fn clock_track() -> Track {
+    let c = msgs::channels::channel(ChannelId::Clock);
+    Track {
+        recorded: None,
+        topic: Name::parse(c.topic).expect("the table's /clock is a valid name"),
+        ty: replay_types()
+            .into_iter()
+            .find(|t| t.name == Clock::TYPE_NAME)
+            .expect("Clock is a replay type"),
+        qos: c.qos,
+    }
+}
+
+/// Checks the whole file and the arguments and lays out what to publish.
+fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>, BridgeError> {
+    seconds("--rate", args.rate, false)?;
+    seconds("--start", args.start, true)?;
+    seconds("--delay", args.delay, true)?;
+    let mut remaps = parse_remaps(&args.remaps)?;
+    let summary = read::summary(path, bytes)?;
+    let file_err = |reason: String| BridgeError::File {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let recorded: Vec<&str> = summary
+        .channels
+        .values()
+        .map(|c| c.topic.as_str())
+        .collect();
+    for t in args.topics.iter().chain(remaps.keys()) {
+        if !recorded.contains(&t.as_str()) {
+            return Err(usage(format!(
+                "{t}: no such topic in {} (it has {})",
+                path.display(),
+                recorded.join(", ")
+            )));
+        }
+    }
+    let namespace = read::metadata(path, bytes, &summary, RUN_METADATA)?
+        .and_then(|m| m.get("namespace").cloned())
+        .unwrap_or_else(|| DEFAULT_NAMESPACE.to_string());
+    let all = read::messages(path, bytes)?;
+    let first_ns = all.iter().map(|m| m.log_time).min().unwrap_or(0);
+    let origin_ns = first_ns.saturating_add(crate::mcap_log::sim_log_time_ns(args.start));
+    let mut selected: Vec<_> = all
+        .into_iter()
+        .filter(|m| m.log_time >= origin_ns)
+        .filter(|m| args.topics.is_empty() || args.topics.contains(&m.channel.topic))
+        .collect();
+    if selected.is_empty() {
+        return Err(usage(format!(
+            "{}: nothing to replay (after --start {} s{})",
+            path.display(),
+            args.start,
+            if args.topics.is_empty() {
+                ""
+            } else {
+                ", on the --topics given"
+            }
+        )));
+    }
+    // Stable: messages logged at the same time keep their file order.
+    selected.sort_by_key(|m| m.log_time);
+
+    let types = replay_types();
+    let mut tracks: Vec<Track> = Vec::new();
+    let mut track_of: BTreeMap<u16, usize> = BTreeMap::new();
+    let mut messages = Vec::with_capacity(selected.len());
+    for m in selected {
+        let c = &m.channel;
+        let track = match track_of.get(&c.id) {
+            Some(&i) => i,
+            None => {
+                let track = new_track(c, &types, &namespace, &mut remaps).map_err(file_err)?;
+                if let Some(other) = tracks.iter().find(|t| t.topic == track.topic) {
+                    return Err(usage(format!(
+                        "{} and {} would both publish on {}",
+                        other.recorded.as_deref().unwrap_or_default(),
+                        c.topic,
+                        track.topic
+                    )));
+                }
+                tracks.push(track);
+                track_of.insert(c.id, tracks.len() - 1);
+                tracks.len() - 1
+            }
+        };
+        let ty = tracks[track].ty;
+        (ty.decodes)(&m.data).map_err(|e| {
+            file_err(format!(
+                "a message on {} at log time {} s does not decode as {}: {e}",
+                c.topic,
+                m.log_time as f64 / 1e9,
+                ty.name
+            ))
+        })?;
+        messages.push(Outgoing {
+            log_time_ns: m.log_time,
+            track,
+            cdr: m.data,
+        });
+    }
+    let clock = clock_track();
+    if !tracks.iter().any(|t| t.topic == clock.topic) {
+        tracks.push(clock);
+        messages = with_clock(messages, tracks.len() - 1)?;
+    }
+    Ok(Plan {
+        tracks,
+        messages,
+        origin_ns,
+    })
+}
+
+/// The track of a recorded channel: its type (one replay knows), its QoS (the recorded
+/// offer, else the channel table's row for the topic, else the ROS 2 default offer) and its
+/// topic after `--remap`.
+fn new_track(
+    c: &mcap::Channel,
+    types: &[ReplayType],
+    namespace: &str,
+    remaps: &mut BTreeMap<String, String>,
+) -> Result<Track, String> {
+    let topic = &c.topic;
+    if c.message_encoding != MESSAGE_ENCODING {
+        return Err(format!(
+            "{topic}: message encoding `{}`, replay publishes only `{MESSAGE_ENCODING}`",
+            c.message_encoding
+        ));
+    }
+    let recorded_type = c.schema.as_ref().map_or("", |s| s.name.as_str());
+    let known = schema::full_name(recorded_type)
+        .ok()
+        .and_then(|name| types.iter().find(|t| t.name == name));
+    let Some(&ty) = known else {
+        let names: Vec<&str> = types.iter().map(|t| t.name).collect();
+        return Err(format!(
+            "{topic}: type `{recorded_type}` is not one sheartwin replays (those of the channel table: {}); leave it out with --topics",
+            names.join(", ")
+        ));
+    };
+    if let Some(hash) = c.metadata.get("topic_type_hash") {
+        let ours = schema::type_hash(ty.name).map_err(|e| e.to_string())?;
+        if *hash != ours {
+            return Err(format!(
+                "{topic}: {} recorded with type hash {hash}, sheartwin's is {ours} (another definition of the type)",
+                ty.name
+            ));
+        }
+    }
+    let offered = match c.metadata.get("offered_qos_profiles") {
+        Some(yaml) => {
+            read::offered_qos(yaml).map_err(|e| format!("{topic}: offered_qos_profiles: {e}"))?
+        }
+        None => None,
+    };
+    let qos = offered
+        .or_else(|| {
+            CHANNELS
+                .iter()
+                .find(|row| row.resolve(namespace) == *topic)
+                .map(|row| row.qos)
+        })
+        .unwrap_or(ROS_DEFAULT_QOS);
+    let out = remaps.remove(topic).unwrap_or_else(|| topic.clone());
+    let name = Name::parse(&out).map_err(|e| format!("{out}: not a ROS 2 topic name: {e:?}"))?;
+    Ok(Track {
+        recorded: Some(topic.clone()),
+        topic: name,
+        ty,
+        qos,
+    })
+}
+
+/// rclcpp's default publisher offer (`rclcpp::QoS(10)`), for a channel with neither a
+/// recorded offer nor a row in the channel table.
+const ROS_DEFAULT_QOS: Qos = Qos {
+    reliability: msgs::channels::Reliability::Reliable,
+    durability: msgs::channels::Durability::Volatile,
+    depth: 10,
+};
+
+/// Inserts a `/clock` message before the first message of each new log time, so that nodes
+/// with `use_sim_time` run on the recorded time.
+fn with_clock(messages: Vec<Outgoing<'_>>, track: usize) -> Result<Vec<Outgoing<'_>>, MsgsError> {
+    let mut out = Vec::with_capacity(messages.len() * 2);
+    let mut last = None;
+    for m in messages {
+        if last != Some(m.log_time_ns) {
+            last = Some(m.log_time_ns);
+            out.push(Outgoing {
+                log_time_ns: m.log_time_ns,
+                track,
+                cdr: Cow::Owned(to_cdr(&Clock {
+                    clock: Time::from_ns(m.log_time_ns),
+                })?),
+            });
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
+
+/// How a replay went.
+struct Played {
+    published: u64,
+    failures: u64,
+    passes: u64,
+    wall_s: f64,
+    /// How late messages went out against the schedule, worst and mean, seconds.
+    max_lag_s: f64,
+    mean_lag_s: f64,
+    interrupted: bool,
+}
+
+/// Waits `d` unless Ctrl-C comes first; true if it did.
+fn interrupted_within(stop: &Receiver<()>, d: Duration) -> bool {
+    !matches!(stop.recv_timeout(d), Err(RecvTimeoutError::Timeout))
+}
+
+fn play(
+    plan: &Plan,
+    publishers: &[Box<dyn Republish>],
+    rate: f64,
+    repeat: bool,
+    stop: &Receiver<()>,
+) -> Result<Played, BridgeError> {
+    let started = Instant::now();
+    let (mut published, mut failures, mut passes) = (0u64, 0u64, 0u64);
+    let (mut max_lag, mut lag_sum) = (Duration::ZERO, Duration::ZERO);
+    let mut interrupted = false;
+    'passes: loop {
+        let pass_start = Instant::now();
+        for m in &plan.messages {
+            let offset_s = (m.log_time_ns - plan.origin_ns) as f64 / 1e9 / rate;
+            let due = pass_start + Duration::from_secs_f64(offset_s);
+            let now = Instant::now();
+            let stopped = if due > now {
+                interrupted_within(stop, due - now)
+            } else {
+                stop.try_recv().is_ok()
+            };
+            if stopped {
+                interrupted = true;
+                break 'passes;
+            }
+            let lag = Instant::now().saturating_duration_since(due);
+            max_lag = max_lag.max(lag);
+            lag_sum += lag;
+            if publishers[m.track].publish_cdr(&m.cdr)? {
+                published += 1;
+            } else {
+                failures += 1;
+            }
+        }
+        passes += 1;
+        if !repeat {
+            break;
+        }
+    }
+    let sent = (published + failures).max(1);
+    Ok(Played {
+        published,
+        failures,
+        passes,
+        wall_s: started.elapsed().as_secs_f64(),
+        max_lag_s: max_lag.as_secs_f64(),
+        mean_lag_s: lag_sum.as_secs_f64() / sent as f64,
+        interrupted,
+    })
+}
+
+pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
+    let bytes = read::load(&args.file)?;
+    let plan = plan(&args.file, &bytes, &args)?;
+    // The environment after the file: no DDS unless everything above was right.
+    let domain = ros::domain_id(std::env::var("ROS_DOMAIN_ID").ok().as_deref())?;
+    let networks = ros::discovery_networks(
+        std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .ok()
+            .as_deref(),
+    )?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| BridgeError::Ros(format!("tokio runtime: {e}")))?;
+    let ros_err = |what: &str, e: &dyn std::fmt::Debug| BridgeError::Ros(format!("{what}: {e:?}"));
+    let context = ros::context(domain, networks)?;
+    let name = NodeName::new("/", "sheartwin_replay").map_err(|e| ros_err("node name", &e))?;
+    let mut node = context
+        .new_node(name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| ros_err("node", &e))?;
+    let publishers = plan
+        .tracks
+        .iter()
+        .map(|t| (t.ty.publisher)(&mut node, &t.topic, &t.qos))
+        .collect::<Result<Vec<_>, _>>()?;
+    let spinner = node.spinner().map_err(|e| ros_err("spinner", &e))?;
+    runtime.spawn(spinner.spin());
+    let (stop_tx, stop) = crossbeam_channel::bounded(1);
+    // The sender stays here too, so the channel never closes while replay waits on it.
+    let ctrl_c = stop_tx.clone();
+    runtime.spawn(async move {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            let _ = ctrl_c.try_send(());
+        }
+    });
+
+    let mut interrupted = false;
+    if args.wait_for_subscribers {
+        while !publishers.iter().all(|p| p.subscriptions(&node) > 0) {
+            if interrupted_within(&stop, Duration::from_millis(50)) {
+                interrupted = true;
+                break;
+            }
+        }
+    }
+    interrupted = interrupted || interrupted_within(&stop, Duration::from_secs_f64(args.delay));
+    let played = if interrupted {
+        None
+    } else {
+        Some(play(&plan, &publishers, args.rate, args.repeat, &stop)?)
+    };
+    // Reliable writers resend what a subscriber missed only while they exist.
+    std::thread::sleep(crate::node::FLUSH);
+    drop(publishers);
+    drop(node);
+    drop(stop_tx);
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    match played {
+        None => eprintln!("sheartwin: replay stopped by Ctrl-C before the first message"),
+        Some(p) => eprintln!(
+            "sheartwin: replayed {} messages ({} publish failures) from {} in {:.3} s wall, {} pass{}{}: log span {:.3} s at rate {}, behind schedule at most {:.3} ms (mean {:.3} ms)",
+            p.published,
+            p.failures,
+            args.file.display(),
+            p.wall_s,
+            p.passes,
+            if p.passes == 1 { "" } else { "es" },
+            if p.interrupted { ", stopped by Ctrl-C" } else { "" },
+            plan.span_s(),
+            args.rate,
+            p.max_lag_s * 1e3,
+            p.mean_lag_s * 1e3
+        ),
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

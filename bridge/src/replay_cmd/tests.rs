@@ -1,0 +1,355 @@
+//! The replay plan without DDS: order, filters, remaps, `--start`, the `/clock` rule, the type
+//! and QoS rules, on the golden file and on small hand-made logs.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use clap::Parser;
+use msgs::channels::{channel, Durability, Reliability};
+
+use super::*;
+
+const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");
+const LOAD_CELL: &str = "/sheartwin/lid/load_cell";
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    args: ReplayArgs,
+}
+
+fn args(line: &[&str]) -> ReplayArgs {
+    Cli::try_parse_from(std::iter::once("replay").chain(line.iter().copied()))
+        .unwrap()
+        .args
+}
+
+fn plan_of<'a>(path: &Path, bytes: &'a [u8], line: &[&str]) -> Result<Plan<'a>, BridgeError> {
+    let mut full = vec![path.to_str().unwrap()];
+    full.extend_from_slice(line);
+    plan(path, bytes, &args(&full))
+}
+
+fn topics(plan: &Plan) -> Vec<String> {
+    plan.messages
+        .iter()
+        .map(|m| plan.tracks[m.track].topic.to_string())
+        .collect()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sheartwin-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn wrench(t_ns: u64) -> Vec<u8> {
+    let mut m = WrenchStamped::default();
+    m.header.stamp = Time::from_ns(t_ns);
+    m.wrench.force.z = t_ns as f64;
+    to_cdr(&m).unwrap()
+}
+
+fn clock(t_ns: u64) -> Vec<u8> {
+    to_cdr(&Clock {
+        clock: Time::from_ns(t_ns),
+    })
+    .unwrap()
+}
+
+/// One channel of a hand-made log: topic, type, metadata, message bytes at a log time.
+type Spec<'a> = (
+    &'a str,
+    &'a str,
+    &'a [(&'a str, &'a str)],
+    fn(u64) -> Vec<u8>,
+);
+
+/// A log with these channels (our schema texts where we have them), each with a message at
+/// each of `times_ns`.
+fn hand_made(name: &str, channels: &[Spec], times_ns: &[u64]) -> (PathBuf, Vec<u8>) {
+    let path = scratch(name);
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    let mut ids = Vec::new();
+    for (topic, type_name, metadata, payload) in channels {
+        let text = schema::mcap_schema(type_name).unwrap_or_default();
+        let schema = w.add_schema(type_name, "ros2msg", text.as_bytes()).unwrap();
+        let metadata: BTreeMap<String, String> = metadata
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        ids.push((
+            w.add_channel(schema, topic, "cdr", &metadata).unwrap(),
+            *payload,
+        ));
+    }
+    for (k, t) in times_ns.iter().enumerate() {
+        for (id, payload) in &ids {
+            let header = mcap::records::MessageHeader {
+                channel_id: *id,
+                sequence: k as u32,
+                log_time: *t,
+                publish_time: *t,
+            };
+            w.write_to_known_channel(&header, &payload(*t)).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let bytes = std::fs::read(&path).unwrap();
+    (path, bytes)
+}
+
+fn usage_text(r: Result<Plan, BridgeError>) -> String {
+    match r {
+        Err(e @ BridgeError::Usage(_)) => e.to_string(),
+        Err(e) => panic!("not a usage error: {e}"),
+        Ok(_) => panic!("accepted"),
+    }
+}
+
+fn file_text(r: Result<Plan, BridgeError>) -> String {
+    match r {
+        Err(e @ BridgeError::File { .. }) => {
+            assert_eq!(e.exit_code(), 2);
+            e.to_string()
+        }
+        Err(e) => panic!("not a file error: {e}"),
+        Ok(_) => panic!("accepted"),
+    }
+}
+
+#[test]
+fn every_channel_type_of_the_table_is_replayed() {
+    for c in CHANNELS {
+        assert!(
+            replay_types().iter().any(|t| t.name == c.type_name),
+            "{}",
+            c.type_name
+        );
+    }
+}
+
+#[test]
+fn the_golden_log_in_log_time_order_with_its_own_clock_and_qos() {
+    let bytes = read::load(Path::new(GOLDEN)).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &bytes, &[]).unwrap();
+    // 5 samples of 11 DAQ channels and /clock; the recorded /clock, none made up.
+    assert_eq!(p.messages.len(), 60);
+    assert_eq!(p.tracks.len(), 12);
+    assert!(p.tracks.iter().all(|t| t.recorded.is_some()));
+    assert_eq!(p.origin_ns, 1_000_000);
+    assert!((p.span_s() - 0.004).abs() < 1e-12);
+    let times: Vec<u64> = p.messages.iter().map(|m| m.log_time_ns).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]));
+    // Within one sample, the node's order: the DAQ channels, then /clock.
+    assert_eq!(topics(&p)[..12].last().unwrap(), "/clock");
+    assert_eq!(topics(&p)[0], "/sheartwin/trough/velocity");
+    for t in &p.tracks {
+        let row = CHANNELS
+            .iter()
+            .find(|r| r.resolve(DEFAULT_NAMESPACE) == t.topic.to_string())
+            .unwrap();
+        assert_eq!(t.qos, row.qos, "{}", row.topic);
+        assert_eq!(t.ty.name, row.type_name);
+    }
+    // Bytes as recorded: decoding them gives the recorded values.
+    let first_load = p
+        .messages
+        .iter()
+        .find(|m| p.tracks[m.track].topic.to_string() == LOAD_CELL)
+        .unwrap();
+    let m: WrenchStamped = from_cdr(&first_load.cdr).unwrap();
+    assert_eq!(m.header.stamp, Time::from_ns(1_000_000));
+}
+
+#[test]
+fn start_skips_from_the_first_message_on() {
+    let bytes = read::load(Path::new(GOLDEN)).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &bytes, &["--start", "0.002"]).unwrap();
+    // First message at 1 ms: 3, 4 and 5 ms are left (a message exactly at the start stays).
+    assert_eq!(p.origin_ns, 3_000_000);
+    assert_eq!(p.messages.len(), 36);
+    assert_eq!(p.messages[0].log_time_ns, 3_000_000);
+    let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &["--start", "1"]));
+    assert!(e.contains("nothing to replay"), "{e}");
+}
+
+#[test]
+fn topics_filter_and_the_clock_is_made_from_log_times() {
+    let bytes = read::load(Path::new(GOLDEN)).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &bytes, &["--topics", LOAD_CELL]).unwrap();
+    assert_eq!(p.tracks.len(), 2);
+    assert!(p.tracks[1].recorded.is_none());
+    assert_eq!(p.tracks[1].qos, channel(ChannelId::Clock).qos);
+    // /clock first at each log time, then the load cell.
+    let want: Vec<&str> = (0..5).flat_map(|_| ["/clock", LOAD_CELL]).collect();
+    assert_eq!(topics(&p), want);
+    for pair in p.messages.chunks(2) {
+        let c: Clock = from_cdr(&pair[0].cdr).unwrap();
+        assert_eq!(c.clock.as_ns() as u64, pair[1].log_time_ns);
+    }
+    let e = usage_text(plan_of(
+        Path::new(GOLDEN),
+        &bytes,
+        &["--topics", "/sheartwin/lid/load_cel"],
+    ));
+    assert!(e.contains("no such topic") && e.contains(LOAD_CELL), "{e}");
+}
+
+#[test]
+fn remap_renames_and_a_remapped_clock_is_made_up_again() {
+    let bytes = read::load(Path::new(GOLDEN)).unwrap();
+    let p = plan_of(
+        Path::new(GOLDEN),
+        &bytes,
+        &[
+            "--remap",
+            "/clock:=/recorded_clock",
+            "--remap",
+            &format!("{LOAD_CELL}:=/cell"),
+        ],
+    )
+    .unwrap();
+    let names: Vec<String> = p.tracks.iter().map(|t| t.topic.to_string()).collect();
+    assert!(names.contains(&"/cell".to_string()) && !names.contains(&LOAD_CELL.to_string()));
+    assert!(names.contains(&"/recorded_clock".to_string()));
+    assert_eq!(names.last().unwrap(), "/clock");
+    assert_eq!(p.messages.len(), 65);
+    for bad in [
+        "nope",
+        ":=/x",
+        "/clock:=",
+        "/clock:=relative",
+        "/clock:=/bad name",
+        "/not_there:=/x",
+    ] {
+        let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &["--remap", bad]));
+        assert!(e.contains("--remap") || e.contains("no such topic"), "{e}");
+    }
+    let e = usage_text(plan_of(
+        Path::new(GOLDEN),
+        &bytes,
+        &["--remap", &format!("{LOAD_CELL}:=/clock")],
+    ));
+    assert!(e.contains("would both publish on /clock"), "{e}");
+}
+
+#[test]
+fn bad_rate_start_and_delay_are_refused() {
+    let bytes = read::load(Path::new(GOLDEN)).unwrap();
+    for arg in [
+        "--rate=0",
+        "--rate=-1",
+        "--rate=NaN",
+        "--rate=inf",
+        "--start=-0.1",
+        "--delay=-1",
+    ] {
+        let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &[arg]));
+        assert!(e.contains(arg.split('=').next().unwrap()), "{e}");
+    }
+}
+
+#[test]
+fn an_unknown_type_is_named_with_its_topic_unless_left_out() {
+    let (path, bytes) = hand_made(
+        "string.mcap",
+        &[
+            ("/note", "std_msgs/msg/String", &[], clock),
+            (LOAD_CELL, WrenchStamped::TYPE_NAME, &[], wrench),
+        ],
+        &[1, 2],
+    );
+    let e = file_text(plan_of(&path, &bytes, &[]));
+    assert!(
+        e.contains("/note") && e.contains("std_msgs/msg/String") && e.contains("--topics"),
+        "{e}"
+    );
+    let p = plan_of(&path, &bytes, &["--topics", LOAD_CELL]).unwrap();
+    assert_eq!(topics(&p), ["/clock", LOAD_CELL, "/clock", LOAD_CELL]);
+}
+
+#[test]
+fn qos_comes_from_the_recording_then_the_table_then_the_ros_default() {
+    let t = WrenchStamped::TYPE_NAME;
+    let names = "- history: keep_last\n  depth: 3\n  reliability: best_effort\n  durability: transient_local\n";
+    let (path, bytes) = hand_made(
+        "qos.mcap",
+        &[
+            (LOAD_CELL, t, &[("offered_qos_profiles", names)], wrench),
+            // No recorded offer: the table's row for the topic...
+            ("/sheartwin/section/lid_force", t, &[], wrench),
+            // ...or, for a topic the table does not know, rclcpp's default offer.
+            ("/rig2/lid/load_cell", t, &[], wrench),
+        ],
+        &[5],
+    );
+    let p = plan_of(&path, &bytes, &[]).unwrap();
+    let qos: Vec<Qos> = p.tracks.iter().map(|t| t.qos).collect();
+    let recorded = Qos {
+        reliability: Reliability::BestEffort,
+        durability: Durability::TransientLocal,
+        depth: 3,
+    };
+    assert_eq!(
+        qos,
+        [
+            recorded,
+            channel(ChannelId::SectionLidForce).qos,
+            ROS_DEFAULT_QOS,
+            channel(ChannelId::Clock).qos
+        ]
+    );
+    let bad: &[(&str, &str)] = &[(
+        "offered_qos_profiles",
+        "- history: 1\n  reliability: 7\n  durability: 2",
+    )];
+    let (path, bytes) = hand_made("bad_qos.mcap", &[(LOAD_CELL, t, bad, wrench)], &[5]);
+    let e = file_text(plan_of(&path, &bytes, &[]));
+    assert!(e.contains(LOAD_CELL) && e.contains("reliability: 7"), "{e}");
+}
+
+#[test]
+fn a_message_that_does_not_decode_and_a_foreign_type_hash_are_file_errors() {
+    let hash: &[(&str, &str)] = &[("topic_type_hash", "RIHS01_00")];
+    let (path, bytes) = hand_made(
+        "hash.mcap",
+        &[(LOAD_CELL, WrenchStamped::TYPE_NAME, hash, wrench)],
+        &[5],
+    );
+    let e = file_text(plan_of(&path, &bytes, &[]));
+    assert!(e.contains("type hash RIHS01_00"), "{e}");
+    // A clock's 8 bytes are too short for a load cell's header and wrench.
+    let (path, bytes) = hand_made(
+        "short.mcap",
+        &[(LOAD_CELL, WrenchStamped::TYPE_NAME, &[], clock)],
+        &[5],
+    );
+    let e = file_text(plan_of(&path, &bytes, &[]));
+    assert!(
+        e.contains("does not decode as geometry_msgs/msg/WrenchStamped"),
+        "{e}"
+    );
+}
+
+#[test]
+fn file_problems_are_the_same_clear_errors_as_export() {
+    let empty = scratch("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    assert!(read::load(&empty)
+        .unwrap_err()
+        .to_string()
+        .contains("empty file"));
+    let golden = std::fs::read(GOLDEN).unwrap();
+    let half = scratch("half.mcap");
+    std::fs::write(&half, &golden[..golden.len() / 2]).unwrap();
+    let bytes = read::load(&half).unwrap();
+    let e = file_text(plan_of(&half, &bytes, &[]));
+    assert!(e.contains("truncated") && e.contains("recover"), "{e}");
+}
