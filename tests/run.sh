@@ -8,7 +8,7 @@ cargo test --workspace --all-targets
 # ROS 2. The wire (schemas, hashes, CDR bytes) against the installed interfaces and rclpy.
 bash tests/ros/venv.sh
 cargo test -p sheartwin-msgs --test rclpy_wire -- --ignored
-# The node's DDS tests: one at a time, each alone in a private network namespace with only
+# The node's and replay's DDS tests: one at a time, each alone in a private network namespace with only
 # loopback up, so no DDS traffic ever leaves the machine (and tests cannot hear each other).
 tests=$(cargo test -p sheartwin --test ros_node -- --ignored --list 2>/dev/null | sed -n 's/: test$//p')
 [ -n "$tests" ] || { echo "no ROS 2 node tests found"; exit 1; }

@@ -581,3 +581,269 @@ fn survives_late_joiners_early_leavers_and_stops_cleanly_on_ctrl_c() {
         "{stderr}"
     );
 }
+
+const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");
+
+impl Env {
+    fn replay(&self, file: &Path, extra: &[&str]) -> Proc {
+        let stderr = self.dir.join("replay.stderr");
+        let child = self
+            .command(Path::new(env!("CARGO_BIN_EXE_sheartwin")))
+            .arg("replay")
+            .arg(file)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .unwrap();
+        Proc {
+            child,
+            name: "replay",
+            stderr,
+        }
+    }
+}
+
+/// A message as exact text: every float printed shortest-round-trip, so equal text is equal
+/// bits (and -0.0 differs from 0.0).
+fn exact(v: &Value) -> String {
+    serde_json::to_string(v).unwrap()
+}
+
+/// What the golden log holds on `topic` from log time `from_ns` on, decoded with our types.
+fn golden_messages<M: serde::de::DeserializeOwned>(topic: &str, from_ns: u64) -> Vec<M> {
+    let bytes = std::fs::read(GOLDEN).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == topic && m.log_time >= from_ns)
+        .map(|m| msgs::cdr::from_cdr(&m.data).unwrap())
+        .collect()
+}
+
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn replay_is_to_rclpy_what_the_live_node_was() {
+    let env = Env::new(66);
+    let log = env.dir.join("live.mcap");
+    let (probe, out) = env.probe("live", &["record", "--resume", "--until-sim", "0.045"]);
+    let mut node = env.node(&[
+        "--paused",
+        "--pace",
+        "fast",
+        "--duration",
+        "0.045",
+        "--mcap",
+        log.to_str().unwrap(),
+    ]);
+    let live = env.finish_probe(probe, &out, Duration::from_secs(120));
+    let status = node.wait_timeout(Duration::from_secs(60));
+    assert!(status.success(), "node: {status}\n{}", node.stderr_text());
+
+    let (listener, out) = env.probe("replayed", &["listen"]);
+    let mut replay = env.replay(&log, &["--wait-for-subscribers", "--delay", "1"]);
+    let replayed = env.finish_probe(listener, &out, Duration::from_secs(120));
+    let status = replay.wait_timeout(Duration::from_secs(60));
+    let stderr = replay.stderr_text();
+    assert!(status.success(), "replay: {status}\n{stderr}");
+    assert!(stderr.contains("0 publish failures"), "{stderr}");
+
+    assert_eq!(
+        replayed["publishers"], live["publishers"],
+        "the same topics with the same types"
+    );
+    for c in CHANNELS
+        .iter()
+        .filter(|c| c.rate == msgs::channels::Rate::Daq)
+    {
+        let topic = c.resolve(NS);
+        let (want, got) = (messages(&live, &topic), messages(&replayed, &topic));
+        assert_eq!(want.len(), 45, "{topic}: live");
+        assert_eq!(got.len(), want.len(), "{topic}: replayed");
+        for (w, g) in want.iter().zip(got) {
+            assert_eq!(exact(g), exact(w), "{topic}");
+        }
+    }
+    let clocks: Vec<i64> = messages(&replayed, "/clock").iter().map(stamp_ns).collect();
+    assert!(clocks.windows(2).all(|w| w[1] > w[0]), "{clocks:?}");
+    // Diagnostics and /rosout are events of wall time: the replay is the log's, exactly, and
+    // the diagnostics the live probe saw (those after it matched) are a run of them.
+    let diagnostics = logged::<msgs::types::DiagnosticArray>(&log, "/diagnostics");
+    assert!(!diagnostics.is_empty());
+    assert_eq!(exact_all(messages(&replayed, "/diagnostics")), diagnostics);
+    let seen = exact_all(messages(&live, "/diagnostics"));
+    assert!(!seen.is_empty());
+    assert!(
+        diagnostics
+            .windows(seen.len())
+            .any(|w| w == seen.as_slice()),
+        "live diagnostics are not a run of the replayed ones"
+    );
+    // rclpy's own node logs to /rosout too: only the twin's records count.
+    let twin_records: Vec<Value> = messages(&replayed, "/rosout")
+        .iter()
+        .filter(|m| m["name"] == msgs::channels::NODE_NAME)
+        .cloned()
+        .collect();
+    assert_eq!(
+        exact_all(&twin_records),
+        logged::<msgs::types::Log>(&log, "/rosout")
+    );
+}
+
+fn exact_all(values: &[Value]) -> Vec<String> {
+    values.iter().map(exact).collect()
+}
+
+/// The messages a log holds on `topic`, decoded with our types, as exact JSON text.
+fn logged<M: serde::de::DeserializeOwned + serde::Serialize>(
+    path: &Path,
+    topic: &str,
+) -> Vec<String> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| {
+            let decoded: M = msgs::cdr::from_cdr(&m.data).unwrap();
+            exact(&serde_json::to_value(decoded).unwrap())
+        })
+        .collect()
+}
+
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn replay_topics_remap_and_start_take_effect() {
+    let env = Env::new(67);
+    let load_cell = format!("{NS}/lid/load_cell");
+    let film = format!("{NS}/film/thickness");
+    let (listener, out) = env.probe(
+        "listener",
+        &[
+            "listen",
+            "--topic",
+            &load_cell,
+            "--topic",
+            "/replayed/film=sensor_msgs/msg/Range",
+            "--topic",
+            "/clock",
+            "--topic",
+            &film,
+            "--topic",
+            &format!("{NS}/trough/velocity"),
+            "--wait-for",
+            &load_cell,
+            "--wait-for",
+            "/replayed/film",
+            "--wait-for",
+            "/clock",
+        ],
+    );
+    let remap = format!("{film}:=/replayed/film");
+    let mut replay = env.replay(
+        Path::new(GOLDEN),
+        &[
+            "--topics",
+            &load_cell,
+            &film,
+            "--remap",
+            &remap,
+            "--start",
+            "0.002",
+            "--wait-for-subscribers",
+            "--delay",
+            "1",
+        ],
+    );
+    let doc = env.finish_probe(listener, &out, Duration::from_secs(120));
+    let status = replay.wait_timeout(Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "replay: {status}\n{}",
+        replay.stderr_text()
+    );
+
+    // The golden log's samples are at 1..5 ms: --start 0.002 leaves 3, 4 and 5 ms.
+    let kept = [3_000_000, 4_000_000, 5_000_000];
+    let cell = messages(&doc, &load_cell);
+    assert_eq!(cell.iter().map(stamp_ns).collect::<Vec<_>>(), kept);
+    let want: Vec<msgs::types::WrenchStamped> = golden_messages(&load_cell, kept[0] as u64);
+    for (g, w) in cell.iter().zip(&want) {
+        assert_eq!(g["header"]["frame_id"], w.header.frame_id.as_str());
+        assert_eq!(f(&g["wrench"]["force"]["z"]), w.wrench.force.z);
+        assert_eq!(f(&g["wrench"]["torque"]["z"]), w.wrench.torque.z);
+    }
+    let remapped = messages(&doc, "/replayed/film");
+    let want: Vec<msgs::types::Range> = golden_messages(&film, kept[0] as u64);
+    assert_eq!(remapped.iter().map(stamp_ns).collect::<Vec<_>>(), kept);
+    for (g, w) in remapped.iter().zip(&want) {
+        assert_eq!(f(&g["range"]), f64::from(w.range));
+    }
+    // Filtered out, and remapped away: no publisher, no message.
+    for gone in [film.clone(), format!("{NS}/trough/velocity")] {
+        assert!(messages(&doc, &gone).is_empty(), "{gone}");
+        assert_eq!(doc["publishers"][&gone], serde_json::json!([]), "{gone}");
+    }
+    // The recorded /clock is filtered out: one made from the log times, before the data.
+    let clocks: Vec<i64> = messages(&doc, "/clock").iter().map(stamp_ns).collect();
+    assert_eq!(clocks, kept);
+}
+
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn replay_loops_at_its_rate_until_ctrl_c() {
+    let env = Env::new(68);
+    let (listener, out) = env.probe(
+        "listener",
+        &["listen", "--topic", "/clock", "--wall-timeout", "3"],
+    );
+    // 4 ms of log at rate 0.01: a pass every 0.4 s.
+    let mut replay = env.replay(
+        Path::new(GOLDEN),
+        &[
+            "--topics",
+            "/clock",
+            "--loop",
+            "--rate",
+            "0.01",
+            "--wait-for-subscribers",
+            "--delay",
+            "0.5",
+        ],
+    );
+    let doc = env.finish_probe(listener, &out, Duration::from_secs(60));
+    assert!(
+        replay.child.try_wait().unwrap().is_none(),
+        "replay ended without Ctrl-C:\n{}",
+        replay.stderr_text()
+    );
+    replay.signal("-INT");
+    let status = replay.wait_timeout(Duration::from_secs(20));
+    let stderr = replay.stderr_text();
+    assert!(status.success(), "Ctrl-C exit {status}:\n{stderr}");
+    assert!(
+        stderr.contains("stopped by Ctrl-C") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+
+    let received: Vec<(i64, i64)> = doc["clock_received_monotonic_ns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r[0].as_i64().unwrap(), r[1].as_i64().unwrap()))
+        .collect();
+    // The recorded /clock, over and over: 1..5 ms, back to 1 ms at each new pass.
+    let passes: Vec<&[(i64, i64)]> = received
+        .split_inclusive(|(clock, _)| *clock == 5_000_000)
+        .filter(|p| p.len() == 5)
+        .collect();
+    assert!(passes.len() >= 3, "{received:?}");
+    for pass in passes {
+        let clocks: Vec<i64> = pass.iter().map(|r| r.0).collect();
+        assert_eq!(clocks, [1, 2, 3, 4, 5].map(|k| k * 1_000_000));
+        // Paced by log time over the rate: 4 ms of log in 0.4 s of wall time.
+        let wall_s = (pass[4].1 - pass[0].1) as f64 / 1e9;
+        assert!((wall_s - 0.4).abs() < 0.05, "a pass took {wall_s} s");
+    }
+}

@@ -4,6 +4,8 @@
                     [--setpoint KIND:VALUE@STAMP_S ...] [--sim-time-node]
     probe.py services --out FILE
     probe.py latency --out FILE --until-sim S     (the publish-path benchmark's subscriber)
+    probe.py listen --out FILE [--topic NAME[=TYPE] ...] [--wait-for NAME ...]
+                    [--until-quiet S] [--wall-timeout S]    (a replay's subscriber)
 
 Writes one JSON document to FILE. Every probe waits until it sees the node's publishers
 (discovery) before it acts, and prints `ready` when its subscriptions exist.
@@ -165,7 +167,7 @@ def wait_until(node, predicate, timeout_s):
     return False
 
 
-def message_type(name):
+def message_type(name, full=""):
     types = {"/clock": "rosgraph_msgs/msg/Clock", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/rosout": "rcl_interfaces/msg/Log",
              f"{NS}/trough/velocity": "geometry_msgs/msg/TwistStamped",
              f"{NS}/film/thickness": "sensor_msgs/msg/Range",
@@ -174,7 +176,7 @@ def message_type(name):
              f"{NS}/section/bottom_force": "geometry_msgs/msg/WrenchStamped",
              f"{NS}/bulk/solid_fraction": "sensor_msgs/msg/RelativeHumidity",
              f"{NS}/bulk/granular_temperature": "sensor_msgs/msg/Temperature"}
-    full = types.get(name, "sensor_msgs/msg/FluidPressure")
+    full = full or types.get(name, "sensor_msgs/msg/FluidPressure")
     pkg, _, cls = full.split("/")
     return getattr(importlib.import_module(pkg + ".msg"), cls)
 
@@ -236,9 +238,42 @@ def latency(args):
     return {"load_cell_received_monotonic_ns": received}
 
 
+def listen(args):
+    """Records whatever arrives on the node's topics (or --topic NAME[=TYPE] ...; TYPE for a
+    name outside the node's table): a replay has no services or setpoint subscriptions. Waits
+    for publishers on --wait-for (default: every topic), then until nothing arrived for
+    --until-quiet seconds (after a first message) or --wall-timeout."""
+    node = rclpy.create_node("sheartwin_listener")
+    msgs = {}
+    clock_received = []
+    last = {"at": None}
+    for spec in args.topic or topic_names():
+        name, _, full = spec.partition("=")
+        msgs[name] = []
+
+        def callback(m, name=name):
+            msgs[name].append(to_plain(m))
+            last["at"] = time.monotonic()
+            if name == "/clock":
+                clock_received.append([m.clock.sec * 1_000_000_000 + m.clock.nanosec,
+                                       time.monotonic_ns()])
+        node.create_subscription(message_type(name, full), name, callback, qos_for(name))
+    print("ready", flush=True)
+    wait_for_publishers(node, args.wait_for or list(msgs), args.discovery_timeout)
+    publishers = {n: sorted({p.topic_type for p in node.get_publishers_info_by_topic(n)})
+                  for n in msgs}
+    deadline = time.monotonic() + args.wall_timeout
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.02)
+        if last["at"] is not None and time.monotonic() - last["at"] > args.until_quiet:
+            break
+    return {"publishers": publishers, "messages": msgs,
+            "clock_received_monotonic_ns": clock_received}
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["record", "services", "latency"])
+    ap.add_argument("mode", choices=["record", "services", "latency", "listen"])
     ap.add_argument("--out", required=True)
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--until-sim", type=float, default=1e9)
@@ -246,9 +281,13 @@ def main():
     ap.add_argument("--discovery-timeout", type=float, default=20.0)
     ap.add_argument("--setpoint", action="append", default=[])
     ap.add_argument("--sim-time-node", action="store_true")
+    ap.add_argument("--topic", action="append", default=[])
+    ap.add_argument("--wait-for", action="append", default=[])
+    ap.add_argument("--until-quiet", type=float, default=2.0)
     args = ap.parse_args()
     rclpy.init()
-    result = {"record": record, "services": services, "latency": latency}[args.mode](args)
+    modes = {"record": record, "services": services, "latency": latency, "listen": listen}
+    result = modes[args.mode](args)
     with open(args.out, "w") as f:
         json.dump(result, f)
     rclpy.try_shutdown()
