@@ -8,8 +8,9 @@ cargo test --workspace --all-targets
 # ROS 2. The wire (schemas, hashes, CDR bytes) against the installed interfaces and rclpy.
 bash tests/ros/venv.sh
 cargo test -p sheartwin-msgs --test rclpy_wire -- --ignored
-# The node's and replay's DDS tests: one at a time, each alone in a private network namespace with only
-# loopback up, so no DDS traffic ever leaves the machine (and tests cannot hear each other).
+# The node's and replay's DDS tests: one at a time, each alone in a private network namespace
+# with only loopback up, so no DDS traffic ever leaves the machine (and tests cannot hear each
+# other).
 tests=$(cargo test -p sheartwin --test ros_node -- --ignored --list 2>/dev/null | sed -n 's/: test$//p')
 [ -n "$tests" ] || { echo "no ROS 2 node tests found"; exit 1; }
 passed=0
@@ -20,8 +21,10 @@ done
 echo "ros_node: $passed passed, 0 failed"
 
 # MCAP logs, opened with independent readers from PyPI (Foxglove's mcap + mcap-ros2-support,
-# rosbags): record, decode, golden file, SIGKILL and recover, export, bad input. No DDS.
+# rosbags) and npm (Foxglove's @mcap/core, @foxglove/rosmsg, @foxglove/rosmsg2-serialization):
+# record, decode, the pandas example, golden file, SIGKILL and recover, export, bad input. No DDS.
 bash tests/mcap/venv.sh
+(cd tests/mcap/js && npm ci --no-audit --no-fund --loglevel=error)
 cargo build -q -p sheartwin --profile test
 target_dir=$(cargo metadata -q --format-version 1 --no-deps | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
 scratch=$(mktemp -d)

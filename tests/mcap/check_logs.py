@@ -1,14 +1,17 @@
 """sheartwin's MCAP logs opened with independent readers from PyPI: Foxglove's `mcap` with
 `mcap-ros2-support` (decodes from the schemas in the file) and `rosbags` (AnyReader on the bare
-.mcap, the way rosbag2 lays bags out). Usage: check_logs.py SHEARTWIN_BINARY SCRATCH_DIR
+.mcap, the way rosbag2 lays bags out), and from npm: Foxglove's TypeScript readers
+(tests/mcap/js, `npm ci` first). Usage: check_logs.py SHEARTWIN_BINARY SCRATCH_DIR
 
 Checks: every message decodes to what the twin reported (its samples, written as a JSON
-sidecar by `sheartwin record`), summary, statistics, chunk indexes, QoS and metadata; the golden
-file opens; a run killed with SIGKILL is recovered and read; export writes the CSVs; bad input
-gives a clear error and never a panic.
+sidecar by `sheartwin record`), summary, statistics, chunk indexes, QoS and metadata; the npm
+readers decode the same values; the pandas example (examples/mcap) loads the same values and
+draws its PNG; the golden file opens; a run killed with SIGKILL is recovered and read; export
+writes the CSVs; bad input gives a clear error and never a panic.
 """
 
 import csv
+import importlib.util
 import json
 import os
 import signal
@@ -21,6 +24,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
+
+from foxglove_js import check_with_js
 
 BIN = sys.argv[1]
 SCRATCH = Path(sys.argv[2])
@@ -220,6 +225,32 @@ def _():
     assert compare_with_samples(msgs, SAMPLES, mean_radius(meta), exact=False) == len(msgs)
     conns, rmsgs = read_rosbags(golden)
     assert len(rmsgs) == len(msgs) == summary.statistics.message_count
+
+
+@check("Foxglove's npm readers (@mcap/core, @foxglove/rosmsg, rosmsg2-serialization): same values")
+def _():
+    for log in [RUN, ROOT / "bridge" / "tests" / "data" / "small.mcap"]:
+        print(check_with_js(log, SCRATCH))
+
+
+@check("pandas example: rosbags-dataframe gives the twin's load and torque, the PNG is drawn")
+def _():
+    example = ROOT / "examples" / "mcap" / "load_torque_pandas.py"
+    spec = importlib.util.spec_from_file_location("load_torque_pandas", example)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    df = module.load_cell_frame(RUN)
+    # rosbags-dataframe's index: log time as datetimes (sim time 0 at the Unix epoch).
+    assert list(df.index.asi8) == [stamp_ns(s) for s in SAMPLES]
+    assert list(df["sim_time_s"]) == [stamp_ns(s) / 1e9 for s in SAMPLES]
+    assert list(df["load_n"]) == [s["supporting_load_n"] for s in SAMPLES]
+    assert list(df["torque_n_m"]) == [s["frictional_torque_n_m"] for s in SAMPLES]
+    png = SCRATCH / "load_torque.png"
+    r = subprocess.run([sys.executable, str(example), str(RUN), "--out", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = png.read_bytes()
+    assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000, len(data)
 
 
 @check("export: one CSV per channel with SI column names; --wide with the traces' columns")

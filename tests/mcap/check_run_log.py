@@ -1,6 +1,7 @@
 """The log of a `sheartwin run` that received setpoints from rclpy (tests/mcap/run_log.sh):
 every DAQ channel, /clock, the setpoints as received (the refused one too, its reason in
-/rosout), read with both independent readers. Usage: check_run_log.py FILE"""
+/rosout), read with both independent Python readers and Foxglove's npm readers.
+Usage: check_run_log.py FILE"""
 
 import sys
 from collections import Counter
@@ -9,6 +10,8 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
+
+from foxglove_js import check_with_js
 
 path = Path(sys.argv[1])
 NS = "/sheartwin"
@@ -37,4 +40,6 @@ for t, lt, _ in msgs:
     last[t] = lt
 with AnyReader([path]) as r:
     assert sum(1 for _ in r.messages()) == len(msgs)
+# Diagnostics, /rosout and setpoints too, through Foxglove's npm readers.
+print(check_with_js(path, path.parent))
 print(f"run log: {len(msgs)} messages, setpoints {speeds} {loads}, refusal logged: ok")
