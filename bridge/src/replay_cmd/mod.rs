@@ -73,12 +73,15 @@ impl<M: RosMessage> Republish for Publisher<M> {
     }
 }
 
+/// Creates the typed publisher of a topic.
+type NewPublisher = fn(&mut Node, &Name, &Qos) -> Result<Box<dyn Republish>, BridgeError>;
+
 /// A message type replay can decode and publish.
 #[derive(Clone, Copy)]
 struct ReplayType {
     name: &'static str,
     decodes: fn(&[u8]) -> Result<(), MsgsError>,
-    publisher: fn(&mut Node, &Name, &Qos) -> Result<Box<dyn Republish>, BridgeError>,
+    publisher: NewPublisher,
 }
 
 fn decodes<M: RosMessage>(cdr: &[u8]) -> Result<(), MsgsError> {
