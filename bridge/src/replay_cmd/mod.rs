@@ -219,11 +219,12 @@ fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>,
         path: path.to_path_buf(),
         reason,
     };
-    let recorded: Vec<&str> = summary
+    let mut recorded: Vec<&str> = summary
         .channels
         .values()
         .map(|c| c.topic.as_str())
         .collect();
+    recorded.sort_unstable();
     for t in args.topics.iter().chain(remaps.keys()) {
         if !recorded.contains(&t.as_str()) {
             return Err(usage(format!(
