@@ -10,6 +10,7 @@ mod mcap_log;
 mod node;
 mod record_cmd;
 mod recover_cmd;
+mod replay_cmd;
 mod scene_file;
 mod simulate;
 
@@ -49,6 +50,8 @@ enum Command {
     /// Drive a twin over ROS 2 with a recorded trace's inputs and judge its outputs against
     /// the trace's measurements (exit 0 pass, 1 fail, 2 bad input).
     Hil(hil::HilArgs),
+    /// Publish an MCAP log on ROS 2 again, paced by its log time, with /clock (like `ros2 bag play --clock`).
+    Replay(replay_cmd::ReplayArgs),
 }
 
 fn main() {
@@ -63,6 +66,7 @@ fn main() {
         Some(Command::Export(args)) => export_cmd::run(args),
         Some(Command::Import(args)) => import_cmd::run(args),
         Some(Command::Hil(args)) => hil::run(args),
+        Some(Command::Replay(args)) => replay_cmd::run(args),
         // The main job: the ROS 2 node on the default scene.
         None => node::run(node::RunArgs::main_job()),
     };
