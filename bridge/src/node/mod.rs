@@ -137,10 +137,10 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let (command_tx, command_rx) = crossbeam_channel::unbounded();
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
         let (event_tx, event_rx) = crossbeam_channel::unbounded();
-        ros::rosout(
-            &log,
+        // Through the publish loop, so that the log keeps it as it keeps every event.
+        let _ = event_tx.send(sim::Event::Log(
             sim::Level::Info,
-            &format!(
+            format!(
                 "scene `{}`: {} beads, step {} s, DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
                 scene.name,
                 twin.particle_count(),
@@ -149,7 +149,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
                 args.pace.name(),
                 args.namespace
             ),
-        );
+        ));
         let publish = ros::PublishLoop {
             publishers,
             log: node.logging_handle(),
