@@ -4,6 +4,7 @@
 //! records its channels over ROS 2 until the run ends. Nothing here knows the physics.
 
 use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
 use std::pin::pin;
 use std::process::{Child, Command, Stdio};
@@ -199,6 +200,16 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
             .stdin(Stdio::null());
         if let Some(p) = &plan.mcap {
             command.arg("--mcap").arg(p);
+        }
+        // The node ends with the controller, however the controller ends (SIGTERM, SIGKILL):
+        // SIGINT, so that it still finishes its MCAP log.
+        // SAFETY: the closure runs in the child between fork and exec and only makes one
+        // async-signal-safe system call (prctl).
+        unsafe {
+            command.pre_exec(|| {
+                rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::INT))
+                    .map_err(std::io::Error::from)
+            });
         }
         let mut child =
             NodeProcess(Some(command.spawn().map_err(|e| {
