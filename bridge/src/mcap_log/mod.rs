@@ -124,8 +124,13 @@ impl RunInfo {
     }
 }
 
-/// `runs/<start, UTC>_<scene>.mcap`, e.g. `runs/20261214T220500Z_small.mcap`.
+/// `runs/<start, UTC>_<scene>.mcap`, e.g. `runs/20261214T220500Z_small.mcap`; a second run
+/// started in the same second gets `_2`, `_3`, ... rather than overwriting the first.
 pub fn default_path(info: &RunInfo) -> PathBuf {
+    default_path_in(Path::new("runs"), info)
+}
+
+fn default_path_in(dir: &Path, info: &RunInfo) -> PathBuf {
     let start: String = utc_text(info.start_unix_ns)
         .chars()
         .filter(|c| *c != '-' && *c != ':')
@@ -141,7 +146,11 @@ pub fn default_path(info: &RunInfo) -> PathBuf {
             }
         })
         .collect();
-    Path::new("runs").join(format!("{start}_{scene}.mcap"))
+    std::iter::once(String::new())
+        .chain((2u32..).map(|n| format!("_{n}")))
+        .map(|suffix| dir.join(format!("{start}_{scene}{suffix}.mcap")))
+        .find(|p| !p.exists())
+        .expect("some numbered name is free")
 }
 
 pub fn unix_now_ns() -> u64 {

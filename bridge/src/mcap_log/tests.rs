@@ -292,3 +292,27 @@ fn logger_bench() {
         100.0 * log_per_sample_s / twin_per_sample_s
     );
 }
+
+#[test]
+fn default_names_never_overwrite_a_run_of_the_same_second() {
+    let dir = std::env::temp_dir().join(format!("sheartwin-names-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut info = RunInfo::new(&twin::Scene::default(), "fast", "/sheartwin", true).unwrap();
+    info.start_unix_ns = 1_796_000_000_000_000_000;
+    let first = default_path_in(&dir, &info);
+    assert!(
+        first.ends_with("20261130T005320Z_paper.mcap"),
+        "{}",
+        first.display()
+    );
+    std::fs::write(&first, b"").unwrap();
+    let second = default_path_in(&dir, &info);
+    assert!(
+        second.ends_with("20261130T005320Z_paper_2.mcap"),
+        "{}",
+        second.display()
+    );
+    std::fs::write(&second, b"").unwrap();
+    assert!(default_path_in(&dir, &info).ends_with("20261130T005320Z_paper_3.mcap"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
