@@ -68,8 +68,11 @@ pub struct SegmentChannel {
     pub band: Option<f64>,
     /// `None` where not judged (no spec entry, or too few samples after settling).
     pub pass: Option<bool>,
-    /// From the segment start until the 5-sample moving average stays within the band (or
-    /// two standard deviations) of the hold mean; `None` if it never does.
+    /// From the step at the segment start until the 5-sample moving average stays within
+    /// 10 % of the step (from the previous hold's mean to this hold's final value, the mean
+    /// of its last quarter) of the final value, or within the noise of that average
+    /// (3 sd / sqrt 5) where that is wider; `None` if it never does, and in the first
+    /// segment (no step).
     pub settle_trace_s: Option<f64>,
     pub settle_twin_s: Option<f64>,
 }
@@ -183,20 +186,20 @@ pub fn compare(
                 }
                 _ => (None, None, None, None),
             };
-            let settle = |s: &Series, stats: &Option<HoldStats>| {
-                let stats = stats.as_ref()?;
-                let half_width = band_value.filter(|w| *w > 0.0).unwrap_or(2.0 * stats.sd);
+            let previous = segments
+                .last()
+                .and_then(|p: &Segment| p.channels.get(q.key()));
+            let settle = |s: &Series, before: Option<HoldStats>| {
+                let before = before?;
                 let (t, v) = window(s, start_s, end_s);
-                settling_time(&t, &v, start_s, stats.mean, half_width)
+                // The final value: the last quarter of the hold (holds may creep).
+                let last = HoldStats::of(&v[v.len() - (v.len() / 4).max(5).min(v.len())..])?;
+                let half_width =
+                    (0.1 * (last.mean - before.mean).abs()).max(3.0 * last.sd / 5f64.sqrt());
+                settling_time(&t, &v, start_s, last.mean, half_width)
             };
-            let (settle_trace_s, settle_twin_s) = if index == 0 {
-                (None, None) // no step at the start
-            } else {
-                (
-                    settle(trace_series, &trace_stats),
-                    settle(twin_series, &twin_stats),
-                )
-            };
+            let settle_trace_s = settle(trace_series, previous.and_then(|p| p.trace));
+            let settle_twin_s = settle(twin_series, previous.and_then(|p| p.twin));
             channels.insert(
                 q.key(),
                 SegmentChannel {

@@ -93,6 +93,8 @@ struct Report<'a> {
     scene: String,
     scene_source: String,
     tolerance: String,
+    /// The twin's run log: the one written (`--mcap`) or judged (`--compare-log`).
+    twin_log: Option<String>,
     conditioning_s: f64,
     trace_start_s: f64,
     trace_end_s: f64,
@@ -323,6 +325,11 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
         scene: scene.name.clone(),
         scene_source,
         tolerance: tolerance.source.clone(),
+        twin_log: args
+            .compare_log
+            .as_ref()
+            .or(args.mcap.as_ref())
+            .map(|p| p.display().to_string()),
         conditioning_s,
         trace_start_s: trace.start_s,
         trace_end_s: trace.end_s,

@@ -62,7 +62,7 @@ pub fn draw(
     let trace_colour = RGBColor(40, 40, 40);
     let twin_colour = RGBColor(214, 39, 40);
     let band_colour = RGBColor(31, 119, 180);
-    for (q, panel) in shown.iter().zip(panels.iter()) {
+    for (i, (q, panel)) in shown.iter().zip(panels.iter()).enumerate() {
         let (scale, label) = display(*q);
         let a = points(&trace.series[q], scale, t0, t1);
         let b = points(&twin[q], scale, t0, t1);
@@ -121,13 +121,17 @@ pub fn draw(
             .map_err(|e| plot_err(path, e))?
             .label("twin")
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], twin_colour));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        // One legend, on the first panel, so that none hides the data of the others.
+        if i == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(|e| plot_err(path, e))?;
+        }
     }
     root.present().map_err(|e| plot_err(path, e))
 }
