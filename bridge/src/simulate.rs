@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use twin::{Twin, TwinState};
 
 use crate::BridgeError;
 
@@ -41,17 +40,7 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             args.sim_time
         )));
     }
-    let mut twin = match &args.load_state {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
-            let state: TwinState = serde_json::from_str(&text).map_err(|e| BridgeError::File {
-                path: path.clone(),
-                reason: format!("not a sheartwin state: {e}"),
-            })?;
-            Twin::from_state(&scene, &state)?
-        }
-        None => Twin::new(&scene)?,
-    };
+    let mut twin = crate::scene_file::new_twin(&scene, args.load_state.as_deref())?;
     let steps = (args.sim_time / twin.step_s()).round() as u64;
     eprintln!(
         "scene `{}`: {} beads, {} steps of {:e} s",

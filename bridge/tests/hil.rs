@@ -263,6 +263,77 @@ fn hil_follows_a_trace_excerpt_then_passes_its_self_trace_exactly_and_fails_an_o
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A prepared bed: the twin starts from a checkpoint, sim time going on from the
+/// checkpoint's, and every input lands at its time after it.
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn hil_starts_the_twin_from_a_checkpoint() {
+    common::require_private_netns();
+    let dir = scratch("checkpoint");
+    let state = dir.join("state.json");
+    let o = sheartwin(
+        &[
+            "simulate",
+            "--scene",
+            "scenes/small.toml",
+            "--sim-time",
+            "0.004",
+            "--save-state",
+            s(&state),
+        ],
+        62,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = dir.join("r.json");
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--scene",
+            "scenes/small.toml",
+            "--load-state",
+            s(&state),
+            "--condition-s",
+            "0.002",
+            "--report",
+            s(&r),
+        ],
+        62,
+    );
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let r = report(&r);
+    assert_eq!(r["start_time_s"], 0.004);
+    let twin_times: Vec<f64> = r["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["twin_time_s"].as_f64().unwrap())
+        .collect();
+    // The first setting from the checkpoint's time, the step 0.002 + 0.020 s after it.
+    assert_eq!(twin_times.len(), 3, "{twin_times:?}");
+    assert!(twin_times[..2].iter().all(|t| (t - 0.004).abs() < 1e-12));
+    assert!((twin_times[2] - 0.026).abs() < 1e-9, "{twin_times:?}");
+    assert_eq!(r["followed_inputs"], true);
+    assert_eq!(r["twin"]["samples_expected"], 42);
+    for c in CHANNELS {
+        assert_eq!(r["twin"]["samples_received"][c], 42, "{c}");
+    }
+    // A checkpoint of another scene is bad input, refused before DDS.
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--load-state",
+            s(&state),
+        ],
+        62,
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Bad input is refused with exit status 2 and a message naming the problem, before DDS.
 #[test]
 fn bad_input_is_refused_before_any_dds() {

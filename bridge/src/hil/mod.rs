@@ -23,7 +23,7 @@ use serde::Serialize;
 use twin::Scene;
 
 use crate::node::setpoints::SetpointKind;
-use crate::scene_file::{load_scene, parse_overrides};
+use crate::scene_file::{load_scene, new_twin, parse_overrides};
 use crate::BridgeError;
 use compare::Comparison;
 use spec::Tolerance;
@@ -62,8 +62,13 @@ pub struct HilArgs {
     /// ROS 2 namespace of the twin node.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
+    /// Start the twin from a checkpoint (`sheartwin simulate --save-state`) instead of a new
+    /// bed: a prepared (pre-sheared) bed; conditioning then runs from the checkpoint's time.
+    #[arg(long, value_name = "FILE.json")]
+    pub load_state: Option<PathBuf>,
     /// Judge the run log of an earlier `hil` run (its `--mcap`) instead of running the twin:
-    /// a new tolerance spec on a long run, at no cost. Give the same `--condition-s`.
+    /// a new tolerance spec on a long run, at no cost. Give the same `--condition-s` (and
+    /// `--load-state`).
     #[arg(long, value_name = "RUN.mcap", conflicts_with_all = ["scene", "sets", "mcap"])]
     pub compare_log: Option<PathBuf>,
 }
@@ -95,6 +100,9 @@ struct Report<'a> {
     tolerance: String,
     /// The twin's run log: the one written (`--mcap`) or judged (`--compare-log`).
     twin_log: Option<String>,
+    /// The checkpoint the twin started from, and its sim time (0 for a new bed).
+    start_state: Option<String>,
+    start_time_s: f64,
     conditioning_s: f64,
     trace_start_s: f64,
     trace_end_s: f64,
@@ -147,8 +155,9 @@ fn resolve_scene(args: &HilArgs, trace: &Trace) -> Result<(Scene, String), Bridg
 }
 
 /// The trace's inputs as the twin gets them: the setting in force at the trace's start from
-/// sim time 0 (conditioning), every later input `conditioning_s` after its trace time.
-fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
+/// the twin's start (`start_time_s`: conditioning), every later input `start_time_s +
+/// conditioning_s` after its trace time.
+fn setpoint_plan(trace: &Trace, start_time_s: f64, conditioning_s: f64) -> Vec<InputRow> {
     let eps = 1e-12;
     let mut plan = Vec::new();
     for kind in [SetpointKind::Speed, SetpointKind::Load] {
@@ -161,7 +170,7 @@ fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
                 kind: kind.name(),
                 value: i.value,
                 trace_time_s: i.time_s,
-                twin_time_s: 0.0,
+                twin_time_s: start_time_s,
             });
         }
     }
@@ -174,17 +183,18 @@ fn setpoint_plan(trace: &Trace, conditioning_s: f64) -> Vec<InputRow> {
             kind: i.kind.name(),
             value: i.value,
             trace_time_s: i.time_s,
-            twin_time_s: conditioning_s + (i.time_s - trace.start_s),
+            twin_time_s: start_time_s + conditioning_s + (i.time_s - trace.start_s),
         });
     }
     plan
 }
 
-/// The twin's samples (at sample centres, twin time) on the trace's clock: shifted by the
-/// conditioning; samples outside the trace's span dropped.
+/// The twin's samples (at sample centres, twin time) on the trace's clock: shifted by
+/// `offset_s` (the twin's start and its conditioning); samples outside the trace's span
+/// dropped.
 fn on_trace_clock(
     twin: BTreeMap<Quantity, Series>,
-    conditioning_s: f64,
+    offset_s: f64,
     trace: &Trace,
 ) -> BTreeMap<Quantity, Series> {
     twin.into_iter()
@@ -193,7 +203,7 @@ fn on_trace_clock(
                 .time_s
                 .iter()
                 .zip(&s.value)
-                .map(|(t, v)| (t - conditioning_s + trace.start_s, *v))
+                .map(|(t, v)| (t - offset_s + trace.start_s, *v))
                 .filter(|(t, _)| *t >= trace.start_s - 1e-12 && *t <= trace.end_s)
                 .collect();
             pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -235,6 +245,7 @@ fn run_twin(
             })
             .collect(),
         mcap: args.mcap.clone(),
+        load_state: args.load_state.clone(),
     };
     let record = rig::drive(&plan);
     let _ = std::fs::remove_file(&scene_file);
@@ -284,7 +295,12 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
             "--condition-s {conditioning_s}: must be in [0, 100] s"
         )));
     }
-    let inputs = setpoint_plan(&trace, conditioning_s);
+    // A checkpoint is checked against the scene here, before any DDS starts.
+    let start_time_s = match &args.load_state {
+        Some(p) => new_twin(&scene, Some(p))?.time_s(),
+        None => 0.0,
+    };
+    let inputs = setpoint_plan(&trace, start_time_s, conditioning_s);
     let duration_s = conditioning_s + (trace.end_s - trace.start_s);
     eprintln!(
         "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
@@ -306,7 +322,7 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
         .iter()
         .map(|(q, s)| (q.key(), s.time_s.len()))
         .collect();
-    let twin = on_trace_clock(twin, conditioning_s, &trace);
+    let twin = on_trace_clock(twin, start_time_s + conditioning_s, &trace);
     let comparison = compare::compare(&trace, &twin, &tolerance);
     let run = TwinRun {
         sim_s: duration_s,
@@ -330,6 +346,8 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
             .as_ref()
             .or(args.mcap.as_ref())
             .map(|p| p.display().to_string()),
+        start_state: args.load_state.as_ref().map(|p| p.display().to_string()),
+        start_time_s,
         conditioning_s,
         trace_start_s: trace.start_s,
         trace_end_s: trace.end_s,

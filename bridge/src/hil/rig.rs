@@ -38,6 +38,8 @@ pub struct RigPlan {
     pub setpoints: Vec<(SetpointKind, f64, f64)>,
     /// The node's own MCAP log of the run (else its default under runs/).
     pub mcap: Option<PathBuf>,
+    /// A checkpoint to start from.
+    pub load_state: Option<PathBuf>,
 }
 
 /// What the controller recorded.
@@ -200,6 +202,9 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
             .stdin(Stdio::null());
         if let Some(p) = &plan.mcap {
             command.arg("--mcap").arg(p);
+        }
+        if let Some(p) = &plan.load_state {
+            command.arg("--load-state").arg(p);
         }
         // The node ends with the controller, however the controller ends (SIGTERM, SIGKILL):
         // SIGINT, so that it still finishes its MCAP log.

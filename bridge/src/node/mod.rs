@@ -19,7 +19,6 @@ use std::time::Duration;
 use clap::{Args, ValueEnum};
 use msgs::channels::{DEFAULT_NAMESPACE, NODE_NAME};
 use ros2_client::{NodeName, NodeOptions};
-use twin::Twin;
 
 use crate::mcap_log::{default_path, McapLog, RunInfo};
 use crate::BridgeError;
@@ -52,9 +51,13 @@ pub struct RunArgs {
     /// `realtime` holds sim time to wall time; `fast` runs flat out.
     #[arg(long, value_enum, default_value_t = Pace::Realtime)]
     pub pace: Pace,
-    /// Stop after this much sim time, seconds (default: run until Ctrl-C).
+    /// Stop after this much sim time, seconds, from the start (default: run until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
+    /// Start from a checkpoint (`sheartwin simulate --save-state`) instead of packing a new
+    /// bed; sim time goes on from the checkpoint's, and `reset` returns to it.
+    #[arg(long, value_name = "FILE.json")]
+    pub load_state: Option<PathBuf>,
     /// ROS 2 namespace of the node and its relative topics.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
@@ -81,6 +84,7 @@ impl RunArgs {
             sets: Vec::new(),
             pace: Pace::Realtime,
             duration: None,
+            load_state: None,
             namespace: DEFAULT_NAMESPACE.to_string(),
             paused: false,
             handoff_log: None,
@@ -110,7 +114,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
     let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
-    let twin = Twin::new(&scene)?;
+    let twin = crate::scene_file::new_twin(&scene, args.load_state.as_deref())?;
     let mcap = if args.no_log {
         None
     } else {

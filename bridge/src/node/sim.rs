@@ -183,7 +183,8 @@ impl Sim {
                 continue;
             }
             if let Some(d) = self.config.duration_s {
-                if self.twin.time_s() >= d - 0.5 * self.twin.step_s() {
+                let ran_s = self.twin.time_s() - self.initial_time_s();
+                if ran_s >= d - 0.5 * self.twin.step_s() {
                     return;
                 }
             }
@@ -318,6 +319,11 @@ impl Sim {
             }
             Command::Stop => self.stop = true,
         }
+    }
+
+    /// Sim time at the start (0, or a checkpoint's).
+    fn initial_time_s(&self) -> f64 {
+        self.initial.steps as f64 * self.twin.step_s()
     }
 
     fn restart_clocks(&mut self) {
