@@ -16,10 +16,15 @@ hil() { # DOMAIN NAME TRACE [ARGS...]
     local domain=$1 name=$2 trace=$3
     shift 3
     unshare -n -- sh -c "ip link set lo up && ROS_DOMAIN_ID=$domain ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST RAYON_NUM_THREADS=1 \
-        '$bin' hil --trace $trace --mcap runs/hil_$name.mcap --report '$out/hil_$name.json' --plot '$out/hil_$name.png' $*" \
+        '$bin' hil --trace $trace --mcap '$out/hil_$name.twin.mcap' --report '$out/hil_$name.json' --plot '$out/hil_$name.png' $*" \
         >"runs/hil_$name.log" 2>&1 || true
     tail -n 12 "runs/hil_$name.log"
 }
 hil 77 traceA_paper_step2us recordings/traceA_speed_steps.mcap --set time.step_s=2e-6 &
 hil 78 traceB_paper recordings/traceB_load_steps.mcap &
 wait
+# Trace A again from a bed prepared as the trace's was: 0.25 s of shear at 2 m/s and 5 kPa.
+RAYON_NUM_THREADS=1 "$bin" simulate --set time.step_s=2e-6 --sim-time 0.25 \
+    --save-state "$out/paper_step2us_presheared_0.25s.json"
+hil 79 traceA_paper_step2us_presheared recordings/traceA_speed_steps.mcap --set time.step_s=2e-6 \
+    --load-state "$out/paper_step2us_presheared_0.25s.json"
