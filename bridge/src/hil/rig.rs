@@ -12,10 +12,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use msgs::channels::{ChannelId, FRAME_CELL};
+use msgs::channels::ChannelId;
 use msgs::types::{
-    DiagnosticArray, FluidPressure, Header, Range, Time, TriggerRequest, TriggerResponse, Twist,
-    TwistStamped, Vector3, WrenchStamped,
+    DiagnosticArray, FluidPressure, Range, Time, TriggerRequest, TriggerResponse, TwistStamped,
+    WrenchStamped,
 };
 use msgs::RosMessage;
 use ros2_client::qos::{History, QosProfile, WhenFull};
@@ -24,6 +24,7 @@ use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName, 
 use super::trace::{quantities, Decoded, Quantity, Series};
 use crate::node::ros::{context, discovery_networks, domain_id, publisher, subscription};
 use crate::node::setpoints::SetpointKind;
+use crate::node::wire::{load_setpoint, speed_setpoint};
 use crate::BridgeError;
 
 /// What the controller does.
@@ -82,32 +83,6 @@ async fn within<T>(
     tokio::time::timeout(limit, f)
         .await
         .map_err(|_| BridgeError::Ros(format!("{what}: no answer within {} s", limit.as_secs())))
-}
-
-fn speed_message(value_m_s: f64, at_s: f64) -> TwistStamped {
-    let zero = Vector3 {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-    };
-    TwistStamped {
-        header: Header::new(Time::from_s(at_s), FRAME_CELL),
-        twist: Twist {
-            linear: Vector3 {
-                x: value_m_s,
-                ..zero
-            },
-            angular: zero,
-        },
-    }
-}
-
-fn load_message(value_pa: f64, at_s: f64) -> FluidPressure {
-    FluidPressure {
-        header: Header::new(Time::from_s(at_s), FRAME_CELL),
-        fluid_pressure: value_pa,
-        variance: 0.0,
-    }
 }
 
 fn received_setpoints(d: &DiagnosticArray) -> Option<u64> {
@@ -249,8 +224,12 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
 
         for &(kind, value, at_s) in &plan.setpoints {
             let sent = match kind {
-                SetpointKind::Speed => speed_out.publish(speed_message(value, at_s)).is_ok(),
-                SetpointKind::Load => load_out.publish(load_message(value, at_s)).is_ok(),
+                SetpointKind::Speed => speed_out
+                    .publish(speed_setpoint(Time::from_s(at_s), value))
+                    .is_ok(),
+                SetpointKind::Load => load_out
+                    .publish(load_setpoint(Time::from_s(at_s), value))
+                    .is_ok(),
             };
             if !sent {
                 return Err(BridgeError::Ros(format!(

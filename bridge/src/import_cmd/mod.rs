@@ -37,15 +37,15 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use msgs::channels::{channel, ChannelId, DEFAULT_NAMESPACE};
-use msgs::types::{FluidPressure, Header, Time, Twist, TwistStamped, Vector3};
+use msgs::channels::{ChannelId, DEFAULT_NAMESPACE};
+use msgs::types::Time;
 use twin::scene::{LOAD_RANGE_PA, SPEED_RANGE_M_S};
 use twin::{DaqSample, WallReading};
 
 use mapping::{Mapping, Quantity};
 
 use crate::mcap_log::{sim_log_time_ns, McapLog};
-use crate::node::wire::{daq_messages, WireGeometry};
+use crate::node::wire::{daq_messages, load_setpoint, speed_setpoint, WireGeometry};
 use crate::BridgeError;
 
 /// Name of the metadata record of an imported trace.
@@ -377,38 +377,6 @@ pub fn trace_metadata(
     record
 }
 
-fn speed_setpoint(stamp_ns: u64, speed_m_s: f64) -> TwistStamped {
-    TwistStamped {
-        header: Header::new(
-            Time::from_ns(stamp_ns),
-            channel(ChannelId::SpeedSetpoint).frame,
-        ),
-        twist: Twist {
-            linear: Vector3 {
-                x: speed_m_s,
-                y: 0.0,
-                z: 0.0,
-            },
-            angular: Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            },
-        },
-    }
-}
-
-fn load_setpoint(stamp_ns: u64, load_pa: f64) -> FluidPressure {
-    FluidPressure {
-        header: Header::new(
-            Time::from_ns(stamp_ns),
-            channel(ChannelId::LoadSetpoint).frame,
-        ),
-        fluid_pressure: load_pa,
-        variance: 0.0,
-    }
-}
-
 /// Writes `trace` to `out` with the `trace` record `metadata`; returns the message count.
 pub fn write_trace(
     trace: &Trace,
@@ -443,7 +411,7 @@ pub fn write_trace(
                 ChannelId::SpeedSetpoint,
                 at_ns,
                 at_ns,
-                &speed_setpoint(at_ns, speed),
+                &speed_setpoint(Time::from_ns(at_ns), speed),
             )?;
         }
         if changed(Quantity::LoadSetpoint) {
@@ -451,7 +419,7 @@ pub fn write_trace(
                 ChannelId::LoadSetpoint,
                 at_ns,
                 at_ns,
-                &load_setpoint(at_ns, load),
+                &load_setpoint(Time::from_ns(at_ns), load),
             )?;
         }
 

@@ -1,7 +1,9 @@
 //! From a twin sample to the messages of the channel table (see `msgs::channels` for what
 //! each component means; the cell's y-up axes become REP 103's z-up: x -> x, y -> z, z -> -y).
 
-use msgs::channels::{FRAME_ANNULUS, FRAME_CELL, FRAME_FILM_GAUGE, FRAME_FLOOR, FRAME_LID};
+use msgs::channels::{
+    channel, ChannelId, FRAME_ANNULUS, FRAME_CELL, FRAME_FILM_GAUGE, FRAME_FLOOR, FRAME_LID,
+};
 use msgs::types::{
     Clock, FluidPressure, Header, Range, RelativeHumidity, Temperature, Time, Twist, TwistStamped,
     Vector3, Wrench, WrenchStamped,
@@ -138,5 +140,28 @@ pub fn daq_messages(s: &DaqSample, g: &WireGeometry) -> DaqMessages {
             variance: 0.0,
         },
         clock: Clock { clock: stamp },
+    }
+}
+
+/// A speed setpoint as a controller sends it: taking effect at `stamp`.
+pub fn speed_setpoint(stamp: Time, speed_m_s: f64) -> TwistStamped {
+    TwistStamped {
+        header: Header::new(stamp, channel(ChannelId::SpeedSetpoint).frame),
+        twist: Twist {
+            linear: Vector3 {
+                x: speed_m_s,
+                ..ZERO
+            },
+            angular: ZERO,
+        },
+    }
+}
+
+/// A load setpoint as a controller sends it: taking effect at `stamp`.
+pub fn load_setpoint(stamp: Time, load_pa: f64) -> FluidPressure {
+    FluidPressure {
+        header: Header::new(stamp, channel(ChannelId::LoadSetpoint).frame),
+        fluid_pressure: load_pa,
+        variance: 0.0,
     }
 }
