@@ -22,7 +22,7 @@ use ros2_client::qos::{History, QosProfile, WhenFull};
 use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName, Subscription};
 
 use super::trace::{quantities, Decoded, Quantity, Series};
-use crate::node::ros::{context, discovery_networks, domain_id, publisher, subscription};
+use crate::node::ros::{context, environment, publisher, ros_err, runtime, subscription};
 use crate::node::setpoints::SetpointKind;
 use crate::node::wire::{load_setpoint, speed_setpoint};
 use crate::BridgeError;
@@ -58,10 +58,6 @@ const DISCOVERY_LIMIT: Duration = Duration::from_secs(60);
 const MATCH_SETTLE: Duration = Duration::from_millis(500);
 /// How long to keep listening after the node exits (reliable resends in flight).
 const FLUSH: Duration = Duration::from_millis(500);
-
-fn ros_err(what: &str, e: impl std::fmt::Debug) -> BridgeError {
-    BridgeError::Ros(format!("{what}: {e:?}"))
-}
 
 /// Kills the node if the controller gives up early.
 struct NodeProcess(Option<Child>);
@@ -115,17 +111,8 @@ async fn record<M: RosMessage + 'static>(
 
 /// Runs the twin under the plan and returns what it published.
 pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
-    let domain = domain_id(std::env::var("ROS_DOMAIN_ID").ok().as_deref())?;
-    let networks = discovery_networks(
-        std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .ok()
-            .as_deref(),
-    )?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| BridgeError::Ros(format!("tokio runtime: {e}")))?;
+    let (domain, networks) = environment()?;
+    let runtime = runtime()?;
     let record = runtime.block_on(async {
         let ctx = context(domain, networks)?;
         let name = NodeName::new("/", "sheartwin_hil").map_err(|e| ros_err("node name", e))?;

@@ -105,12 +105,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
             )));
         }
     }
-    let domain = ros::domain_id(std::env::var("ROS_DOMAIN_ID").ok().as_deref())?;
-    let networks = ros::discovery_networks(
-        std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .ok()
-            .as_deref(),
-    )?;
+    let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
     let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
@@ -122,11 +117,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let path = args.mcap.clone().unwrap_or_else(|| default_path(&info));
         Some(Arc::new(Mutex::new(McapLog::create(&path, &info)?)))
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| BridgeError::Ros(format!("tokio runtime: {e}")))?;
+    let runtime = ros::runtime()?;
     let end = runtime.block_on(async move {
         let context = ros::context(domain, networks)?;
         let mut node = context

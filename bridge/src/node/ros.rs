@@ -33,7 +33,7 @@ use super::wire::{daq_messages, WireGeometry};
 use crate::mcap_log::McapLog;
 use crate::BridgeError;
 
-fn ros_err(what: &str, e: impl Debug) -> BridgeError {
+pub(crate) fn ros_err(what: &str, e: impl Debug) -> BridgeError {
     BridgeError::Ros(format!("{what}: {e:?}"))
 }
 
@@ -57,6 +57,25 @@ pub fn domain_id(value: Option<&str>) -> Result<u16, BridgeError> {
             BridgeError::Usage(format!("ROS_DOMAIN_ID={v}: must be an integer in [0, 232]"))
         }),
     }
+}
+
+/// The DDS domain and discovery networks from the environment, as `run`, `replay` and `hil`
+/// all read them.
+pub fn environment() -> Result<(u16, Option<Vec<IpAddr>>), BridgeError> {
+    let var = |name| std::env::var(name).ok();
+    Ok((
+        domain_id(var("ROS_DOMAIN_ID").as_deref())?,
+        discovery_networks(var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref())?,
+    ))
+}
+
+/// The tokio runtime of a ROS 2 command: two workers are plenty for the DDS side.
+pub fn runtime() -> Result<tokio::runtime::Runtime, BridgeError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| BridgeError::Ros(format!("tokio runtime: {e}")))
 }
 
 pub fn context(domain: u16, networks: Option<Vec<IpAddr>>) -> Result<Context, BridgeError> {

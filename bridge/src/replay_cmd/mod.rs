@@ -93,7 +93,8 @@ fn publisher<M: RosMessage>(
     topic: &Name,
     qos: &Qos,
 ) -> Result<Box<dyn Republish>, BridgeError> {
-    let ros_err = |e: &dyn std::fmt::Debug| BridgeError::Ros(format!("{topic}: {e:?}"));
+    let what = topic.to_string();
+    let ros_err = |e: &dyn std::fmt::Debug| ros::ros_err(&what, e);
     let qos = ros::qos_profile(qos);
     let t = node
         .create_topic(topic, ros::type_name(M::TYPE_NAME)?, &qos)
@@ -472,29 +473,19 @@ pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
     let bytes = read::load(&args.file)?;
     let plan = plan(&args.file, &bytes, &args)?;
     // The environment after the file: no DDS unless everything above was right.
-    let domain = ros::domain_id(std::env::var("ROS_DOMAIN_ID").ok().as_deref())?;
-    let networks = ros::discovery_networks(
-        std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .ok()
-            .as_deref(),
-    )?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| BridgeError::Ros(format!("tokio runtime: {e}")))?;
-    let ros_err = |what: &str, e: &dyn std::fmt::Debug| BridgeError::Ros(format!("{what}: {e:?}"));
+    let (domain, networks) = ros::environment()?;
+    let runtime = ros::runtime()?;
     let context = ros::context(domain, networks)?;
-    let name = NodeName::new("/", "sheartwin_replay").map_err(|e| ros_err("node name", &e))?;
+    let name = NodeName::new("/", "sheartwin_replay").map_err(|e| ros::ros_err("node name", e))?;
     let mut node = context
         .new_node(name, NodeOptions::new().enable_rosout(false))
-        .map_err(|e| ros_err("node", &e))?;
+        .map_err(|e| ros::ros_err("node", e))?;
     let publishers = plan
         .tracks
         .iter()
         .map(|t| (t.ty.publisher)(&mut node, &t.topic, &t.qos))
         .collect::<Result<Vec<_>, _>>()?;
-    let spinner = node.spinner().map_err(|e| ros_err("spinner", &e))?;
+    let spinner = node.spinner().map_err(|e| ros::ros_err("spinner", e))?;
     runtime.spawn(spinner.spin());
     let (stop_tx, stop) = crossbeam_channel::bounded(1);
     // The sender stays here too, so the channel never closes while replay waits on it.
