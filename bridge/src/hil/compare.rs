@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 
 use serde::Serialize;
+use twin::measure::BlockStats;
 
 use super::spec::{ChannelTolerance, Tolerance};
 use super::trace::{Quantity, Series, Trace};
@@ -15,41 +16,23 @@ pub struct HoldStats {
     pub samples: usize,
     pub mean: f64,
     pub sd: f64,
-    /// Standard error of the mean, for correlated samples: sd / sqrt(effective samples),
-    /// the effective count from the lag-1 autocorrelation.
+    /// Standard error of the mean, for correlated samples: sd / sqrt(effective samples).
     pub sem: f64,
 }
 
 impl HoldStats {
+    /// The twin's block statistics (`twin::measure::BlockStats`: the error of the mean from
+    /// the integrated autocorrelation time), of two samples or more.
     pub fn of(values: &[f64]) -> Option<HoldStats> {
-        let n = values.len();
-        if n < 2 {
+        if values.len() < 2 {
             return None;
         }
-        // A held value is reported exactly, not as its rounded sum over n.
-        let mean = if values.iter().all(|v| *v == values[0]) {
-            values[0]
-        } else {
-            values.iter().sum::<f64>() / n as f64
-        };
-        let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-        let sd = var.sqrt();
-        let r1 = if var > 0.0 {
-            let c1: f64 = values
-                .windows(2)
-                .map(|w| (w[0] - mean) * (w[1] - mean))
-                .sum::<f64>()
-                / ((n - 1) as f64 * var);
-            c1.clamp(0.0, 0.99)
-        } else {
-            0.0
-        };
-        let effective = (n as f64 * (1.0 - r1) / (1.0 + r1)).clamp(1.0, n as f64);
+        let s = BlockStats::of(values);
         Some(HoldStats {
-            samples: n,
-            mean,
-            sd,
-            sem: sd / effective.sqrt(),
+            samples: s.blocks,
+            mean: s.mean,
+            sd: s.sd,
+            sem: s.sem,
         })
     }
 }

@@ -24,7 +24,12 @@ impl BlockStats {
         if n == 0 {
             return BlockStats::default();
         }
-        let mean = series.iter().sum::<f64>() / n as f64;
+        // A held value is reported exactly, not as its rounded sum over n.
+        let mean = if series.iter().all(|x| *x == series[0]) {
+            series[0]
+        } else {
+            series.iter().sum::<f64>() / n as f64
+        };
         if n == 1 {
             return BlockStats {
                 mean,
@@ -76,6 +81,13 @@ mod tests {
         let st = BlockStats::of(&s);
         assert_eq!(st.mean, 0.0);
         assert_eq!(st.effective_blocks, 100.0);
+    }
+
+    #[test]
+    fn a_constant_series_has_its_value_as_mean() {
+        let st = BlockStats::of(&[0.8; 45]);
+        assert_eq!(st.mean, 0.8);
+        assert_eq!((st.sd, st.sem), (0.0, 0.0));
     }
 
     #[test]
