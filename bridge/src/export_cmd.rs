@@ -6,15 +6,14 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use msgs::cdr::from_cdr;
 use msgs::channels::{ChannelId, CHANNELS, DEFAULT_NAMESPACE};
 use msgs::types::{
     Clock, DiagnosticArray, FluidPressure, Log, Range, RelativeHumidity, Temperature, TwistStamped,
     WrenchStamped,
 };
-use serde::de::DeserializeOwned;
 
-use crate::mcap_log::{read, RUN_METADATA};
+use crate::mcap_log::read::{self, decode};
+use crate::mcap_log::RUN_METADATA;
 use crate::BridgeError;
 
 #[derive(Args, Debug)]
@@ -110,13 +109,6 @@ fn columns(id: ChannelId) -> Vec<String> {
         ChannelId::SpeedSetpoint => v(&["speed_setpoint_m_s"]),
         ChannelId::LoadSetpoint => v(&["load_setpoint_pa"]),
     }
-}
-
-fn decode<T: DeserializeOwned>(path: &Path, topic: &str, data: &[u8]) -> Result<T, BridgeError> {
-    from_cdr(data).map_err(|e| BridgeError::File {
-        path: path.to_path_buf(),
-        reason: format!("a message on {topic} does not decode: {e}"),
-    })
 }
 
 /// One message as rows (a diagnostics array gives one row per status).

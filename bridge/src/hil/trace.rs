@@ -6,13 +6,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use msgs::cdr::from_cdr;
 use msgs::channels::{ChannelId, CHANNELS};
 use msgs::types::{FluidPressure, Range, TwistStamped, WrenchStamped};
-use serde::de::DeserializeOwned;
 use twin::Scene;
 
-use crate::mcap_log::{read, RUN_METADATA};
+use crate::mcap_log::read::{self, bad, decode};
+use crate::mcap_log::RUN_METADATA;
 use crate::node::setpoints::{Setpoint, SetpointKind};
 use crate::BridgeError;
 
@@ -152,20 +151,6 @@ fn channel_of(topic: &str) -> Option<ChannelId> {
         .map(|c| c.id)
 }
 
-fn decode<T: DeserializeOwned>(path: &Path, topic: &str, data: &[u8]) -> Result<T, BridgeError> {
-    from_cdr(data).map_err(|e| BridgeError::File {
-        path: path.to_path_buf(),
-        reason: format!("a message on {topic} does not decode: {e}"),
-    })
-}
-
-fn bad(path: &Path, reason: String) -> BridgeError {
-    BridgeError::File {
-        path: path.to_path_buf(),
-        reason,
-    }
-}
-
 /// The values of the compared quantities in one message, with its header stamp.
 pub fn quantities(id: ChannelId, d: Decoded) -> Vec<(Quantity, f64, f64)> {
     match d {
@@ -260,7 +245,7 @@ impl Trace {
             (None, None) => {
                 return Err(bad(
                     path,
-                    "not a trace: it has neither a `trace` metadata record (sheartwin import) nor a `sheartwin` one (a run log)".into(),
+                    "not a trace: it has neither a `trace` metadata record (sheartwin import) nor a `sheartwin` one (a run log)",
                 ))
             }
         };
@@ -309,17 +294,17 @@ impl Trace {
         let trough = series.get(&Quantity::TroughSpeed).ok_or_else(|| {
             bad(
                 path,
-                "the trace has no trough velocity channel: nothing to align the twin with".into(),
+                "the trace has no trough velocity channel: nothing to align the twin with",
             )
         })?;
         let median_period_s = median_step(&trough.time_s)
             .filter(|d| *d > 0.0)
-            .ok_or_else(|| bad(path, "the trace has fewer than two samples".into()))?;
+            .ok_or_else(|| bad(path, "the trace has fewer than two samples"))?;
         let (scene, initial, conditioning_s, sample_period_s) = if is_run_log {
             let text = meta.get("scene_toml").ok_or_else(|| {
                 bad(
                     path,
-                    "run log without its resolved scene (metadata scene_toml)".into(),
+                    "run log without its resolved scene (metadata scene_toml)",
                 )
             })?;
             let scene = Scene::from_toml(text)

@@ -5,15 +5,26 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use mcap::{McapError, Message, MessageStream, Summary, MAGIC};
+use msgs::cdr::from_cdr;
 use msgs::channels::{Durability, Qos, Reliability};
+use serde::de::DeserializeOwned;
 
 use crate::BridgeError;
 
-fn bad(path: &Path, reason: impl Into<String>) -> BridgeError {
+pub fn bad(path: &Path, reason: impl Into<String>) -> BridgeError {
     BridgeError::File {
         path: path.to_path_buf(),
         reason: reason.into(),
     }
+}
+
+/// A logged message decoded as `T`; a failure names the file and the topic.
+pub fn decode<T: DeserializeOwned>(
+    path: &Path,
+    topic: &str,
+    data: &[u8],
+) -> Result<T, BridgeError> {
+    from_cdr(data).map_err(|e| bad(path, format!("a message on {topic} does not decode: {e}")))
 }
 
 pub fn read_error(path: &Path, e: McapError) -> BridgeError {
