@@ -21,7 +21,7 @@ pub enum TwinError {
     #[error("override `{text}`: {reason}")]
     Override { text: String, reason: String },
     /// A setpoint that the twin refuses; the run goes on unchanged.
-    #[error("setpoint {name} = {value} refused: {allowed}")]
+    #[error("setpoint {name} = {} refused: {allowed}", number(*value))]
     Setpoint {
         name: &'static str,
         value: f64,
@@ -36,4 +36,30 @@ pub enum TwinError {
     /// The continuum model has no solution or was posed badly.
     #[error("continuum model: {0}")]
     Continuum(String),
+}
+
+/// A number as people read it in a message: plain for everyday magnitudes, in exponent
+/// form for very large or very small ones (never 300 digits).
+pub fn number(x: f64) -> String {
+    let magnitude = x.abs();
+    if x == 0.0 || !x.is_finite() || (1e-4..1e6).contains(&magnitude) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::number;
+
+    #[test]
+    fn numbers_read_plainly_or_in_exponent_form() {
+        assert_eq!(number(2.5), "2.5");
+        assert_eq!(number(5000.0), "5000");
+        assert_eq!(number(1e300), "1e300");
+        assert_eq!(number(-3.5e-300), "-3.5e-300");
+        assert_eq!(number(f64::NAN), "NaN");
+        assert_eq!(number(0.0), "0");
+    }
 }

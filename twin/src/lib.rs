@@ -12,7 +12,7 @@ pub mod measure;
 pub mod pipeline;
 pub mod scene;
 
-pub use error::TwinError;
+pub use error::{number, TwinError};
 pub use measure::{DaqSample, WallReading};
 pub use pipeline::{RunSummary, StabilityWarning, Twin, TwinState};
 pub use scene::Scene;

@@ -207,14 +207,14 @@ impl ContinuumModel {
         check(
             "bead_diameter_m",
             p.bead_diameter_m,
-            p.bead_diameter_m > 0.0,
-            "must be > 0",
+            (1e-6..=0.1).contains(&p.bead_diameter_m),
+            "allowed range is [1e-6, 0.1] m",
         )?;
         check(
             "bead_density_kg_m3",
             p.bead_density_kg_m3,
-            p.bead_density_kg_m3 > 0.0,
-            "must be > 0",
+            (1.0..=1e5).contains(&p.bead_density_kg_m3),
+            "allowed range is [1, 1e5] kg/m^3",
         )?;
         check_unit("restitution_bead", p.restitution_bead)?;
         check(
@@ -242,8 +242,8 @@ impl ContinuumModel {
         check(
             "collisional_shear_rate_1_s",
             p.collisional_shear_rate_1_s,
-            p.collisional_shear_rate_1_s >= 0.0,
-            "must be >= 0",
+            (0.0..=1e9).contains(&p.collisional_shear_rate_1_s),
+            "allowed range is [0, 1e9] 1/s",
         )?;
         let e_eff = effective_restitution(p.restitution_bead, p.bead_friction);
         if e_eff <= 0.0 {
@@ -372,14 +372,14 @@ impl ContinuumModel {
             "speed_m_s",
             speed_m_s,
             speed_m_s > 0.0 && speed_m_s < 1e4,
-            "must be > 0 (the floor slides along +x)",
+            "allowed range is (0, 1e4) m/s (the floor slides along +x)",
         )?;
         let load = |load_pa: f64| {
             check(
                 "load_pa",
                 load_pa,
                 load_pa > 0.0 && load_pa < 1e9,
-                "must be > 0",
+                "allowed range is (0, 1e9) Pa",
             )?;
             Ok::<f64, TwinError>((speed_m_s / (load_pa / p.bead_density_kg_m3).sqrt()).ln())
         };
@@ -548,6 +548,7 @@ fn check(name: &str, value: f64, ok: bool, allowed: &str) -> Result<(), TwinErro
     if ok && value.is_finite() {
         Ok(())
     } else {
+        let value = crate::number(value);
         Err(TwinError::Continuum(format!("{name} = {value}: {allowed}")))
     }
 }

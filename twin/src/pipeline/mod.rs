@@ -124,10 +124,13 @@ impl Twin {
         Ok(Self::assemble(scene, geometry, beads, lid, 0))
     }
 
-    /// Restores a checkpoint taken with [`Twin::state`] (the scene must have the same beads).
+    /// Restores a checkpoint taken with [`Twin::state`] (the scene must have the same beads;
+    /// the whole checkpoint is validated first, see [`TwinState`]). Under another time step
+    /// the sim time goes on from the nearest whole step.
     pub fn from_state(scene: &Scene, state: &TwinState) -> Result<Twin, TwinError> {
         scene.validate()?;
         state.check_fits(scene)?;
+        let steps = state.resume_steps(scene)?;
         let geometry = CellGeometry::from_scene(scene);
         // Position and motion from the state, dynamics (mode, mass, limits) from the scene.
         let lid = state.lid.and_then(|saved| {
@@ -137,7 +140,7 @@ impl Twin {
                 lid
             })
         });
-        let mut twin = Self::assemble(scene, geometry, state.beads.clone(), lid, state.steps);
+        let mut twin = Self::assemble(scene, geometry, state.beads.clone(), lid, steps);
         twin.set_speed(state.speed_m_s)?;
         twin.set_load(state.load_pa)?;
         Ok(twin)
@@ -609,6 +612,8 @@ impl Twin {
     pub fn state(&self) -> TwinState {
         TwinState {
             steps: self.steps,
+            time_s: Some(self.time_s()),
+            step_s: Some(self.settings.step_s),
             speed_m_s: self.speed_m_s,
             load_pa: self.load_pa,
             bead_count: self.beads.len(),

@@ -53,7 +53,7 @@ pub struct RunSummary {
     pub torque_n_m: BlockStats,
     pub solid_fraction: BlockStats,
     pub granular_temperature_m2_s2: BlockStats,
-    /// Bead-bead impacts per bead per second.
+    /// Bead-bead impacts per bead per second (NaN, null in JSON, when nothing was measured).
     pub collision_frequency_hz: f64,
     /// Collisional (virial) part of the bulk pressure, from the bead-bead impulses.
     pub collisional_pressure_pa: f64,
@@ -109,12 +109,12 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
         collision_frequency_hz: if measured_s > 0.0 {
             2.0 * meter.impacts as f64 / (twin.beads.len() as f64 * measured_s)
         } else {
-            0.0
+            f64::NAN
         },
         collisional_pressure_pa: if measured_s > 0.0 {
             meter.pair_virial_n_m_s / (3.0 * volume * measured_s)
         } else {
-            0.0
+            f64::NAN
         },
         profiles: meter.profiles.report(),
         overlap: OverlapSummary {
@@ -130,6 +130,24 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
         ledger: twin.ledger(),
         stage_times: twin.times,
         body_forces: twin.body_forces(),
-        warnings: twin.warnings().iter().map(ToString::to_string).collect(),
+        warnings: twin
+            .warnings()
+            .iter()
+            .map(ToString::to_string)
+            .chain(unmeasured(twin, s.film_thickness_m.len()))
+            .collect(),
     }
+}
+
+/// A warning when the run measured nothing: its statistics are then null, not zero.
+fn unmeasured(twin: &Twin, blocks: usize) -> Option<String> {
+    (blocks == 0).then(|| {
+        let m = &twin.scene.measure;
+        format!(
+            "no measurement: the run ended at t = {} s, before warm-up (measure.warmup_s = {} s) and one averaging block (measure.block_s = {} s) were over; every statistic is null",
+            crate::number(twin.time_s()),
+            crate::number(m.warmup_s),
+            crate::number(m.block_s)
+        )
+    })
 }

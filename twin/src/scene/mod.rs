@@ -15,7 +15,7 @@ pub use overrides::{apply_overrides, Override};
 
 use serde::{Deserialize, Serialize};
 
-use crate::TwinError;
+use crate::{number, TwinError};
 
 /// A whole run: cell, beads, contact model, drive, lid, time step, measurement, effects.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -372,6 +372,9 @@ impl Default for FloatingLid {
 /// Allowed setpoint ranges (documented in the README; the ROS 2 node refuses the rest).
 pub const SPEED_RANGE_M_S: (f64, f64) = (0.0, 10.0);
 pub const LOAD_RANGE_PA: (f64, f64) = (1.0, 100.0e3);
+/// Longest sim time the twin runs to or restores a checkpoint at (about three years): ROS 2
+/// stamps carry whole seconds in an i32 and the logs nanoseconds in an i64, far beyond it.
+pub const MAX_SIM_TIME_S: f64 = 1.0e8;
 
 impl Scene {
     /// Parses a scene from TOML text (unknown keys are errors) and validates it.
@@ -422,17 +425,24 @@ impl Scene {
     pub fn validate(&self) -> Result<(), TwinError> {
         let c = &self.cell;
         let d = self.beads.diameter_m;
+        // Fields that others' bounds depend on come first, so that an error names the
+        // field that is out of its own range.
+        positive("beads.diameter_m", d, 1e-6, 0.1)?;
+        positive("cell.mean_radius_m", c.mean_radius_m, 1e-4, 100.0)?;
         positive("cell.gap_m", c.gap_m, 2.0 * d, 1.0)?;
         positive("cell.width_m", c.width_m, 2.0 * d, 1.0)?;
+        if c.width_m >= 2.0 * c.mean_radius_m {
+            return Err(field(
+                "cell.width_m",
+                c.width_m,
+                format!(
+                    "must be below 2 x cell.mean_radius_m = {} m (the channel lies between the inner and outer radius of the annulus)",
+                    number(2.0 * c.mean_radius_m)
+                ),
+            ));
+        }
         positive("cell.length_m", c.length_m, 4.0 * d * 1.1, 10.0)?;
-        positive(
-            "cell.mean_radius_m",
-            c.mean_radius_m,
-            c.width_m / 2.0 * 1.0001,
-            100.0,
-        )?;
         positive("cell.annulus_path_m", c.annulus_path_m, c.length_m, 1000.0)?;
-        positive("beads.diameter_m", d, 1e-6, 0.1)?;
         positive("beads.density_kg_m3", self.beads.density_kg_m3, 1.0, 1e5)?;
         if self.beads.count == 0 {
             range(
@@ -662,7 +672,7 @@ impl Scene {
 fn field(name: &str, value: f64, allowed: String) -> TwinError {
     TwinError::SceneField {
         field: name.to_string(),
-        value: format!("{value}"),
+        value: number(value),
         allowed,
     }
 }
@@ -673,7 +683,7 @@ fn range(name: &str, value: f64, min: f64, max: f64) -> Result<(), TwinError> {
         name,
         value,
         (min, max),
-        format!("allowed range is [{min}, {max}]"),
+        format!("allowed range is [{}, {}]", number(min), number(max)),
     )
 }
 
@@ -695,6 +705,12 @@ fn within(
 ) -> Result<(), TwinError> {
     if value.is_finite() && value >= min && value <= max {
         Ok(())
+    } else if !value.is_finite() {
+        Err(field(
+            name,
+            value,
+            format!("not a finite number; {allowed}"),
+        ))
     } else {
         Err(field(name, value, allowed))
     }

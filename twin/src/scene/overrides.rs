@@ -40,24 +40,40 @@ impl std::str::FromStr for Override {
     }
 }
 
+/// A TOML value, where non-finite numbers may be spelled as people do (`NaN`, `Inf`,
+/// `-infinity`): they are numbers, refused by the range checks, not strings.
 fn parse_toml_value(raw: &str) -> Option<Value> {
+    let special = match raw.to_ascii_lowercase().as_str() {
+        "nan" | "+nan" | "-nan" => Some(f64::NAN),
+        "inf" | "+inf" | "infinity" | "+infinity" => Some(f64::INFINITY),
+        "-inf" | "-infinity" => Some(f64::NEG_INFINITY),
+        _ => None,
+    };
+    if let Some(x) = special {
+        return Some(Value::Float(x));
+    }
     let doc: toml::Table = format!("v = {raw}").parse().ok()?;
     doc.get("v").cloned()
 }
 
-/// Applies overrides to a configuration and returns the re-validated result.
+/// Applies overrides to a configuration and returns the re-validated result. Each
+/// override is checked on its own, so an error names the override that caused it.
 pub fn apply_overrides<T>(config: &T, overrides: &[Override]) -> Result<T, TwinError>
 where
     T: Serialize + DeserializeOwned,
 {
-    if overrides.is_empty() {
-        return to_value(config).and_then(from_value);
-    }
     let mut tree = to_value(config)?;
     for o in overrides {
         set_path(&mut tree, o)?;
+        from_value::<T>(tree.clone()).map_err(|reason| TwinError::Override {
+            text: o.path.join("."),
+            reason,
+        })?;
     }
-    from_value(tree)
+    from_value(tree).map_err(|reason| TwinError::Override {
+        text: String::new(),
+        reason,
+    })
 }
 
 fn to_value<T: Serialize>(config: &T) -> Result<Value, TwinError> {
@@ -67,15 +83,9 @@ fn to_value<T: Serialize>(config: &T) -> Result<Value, TwinError> {
     })
 }
 
-fn from_value<T: DeserializeOwned>(tree: Value) -> Result<T, TwinError> {
-    let text = toml::to_string(&tree).map_err(|e| TwinError::Override {
-        text: String::new(),
-        reason: e.to_string(),
-    })?;
-    toml::from_str(&text).map_err(|e| TwinError::Override {
-        text: String::new(),
-        reason: e.message().to_string(),
-    })
+fn from_value<T: DeserializeOwned>(tree: Value) -> Result<T, String> {
+    let text = toml::to_string(&tree).map_err(|e| e.to_string())?;
+    toml::from_str(&text).map_err(|e| e.message().to_string())
 }
 
 fn set_path(tree: &mut Value, o: &Override) -> Result<(), TwinError> {
@@ -111,7 +121,11 @@ fn set_path(tree: &mut Value, o: &Override) -> Result<(), TwinError> {
         }
         if last {
             let slot = table.get_mut(key).expect("checked above");
-            *slot = coerce_like(slot, o.value.clone());
+            let value = coerce_like(slot, o.value.clone());
+            if let Some(reason) = mismatch(slot, &value) {
+                return Err(unknown(reason));
+            }
+            *slot = value;
             return Ok(());
         }
         node = table.get_mut(key).expect("checked above");
@@ -119,10 +133,101 @@ fn set_path(tree: &mut Value, o: &Override) -> Result<(), TwinError> {
     Ok(())
 }
 
+/// Why the new value cannot take the existing field's place, if it cannot. A section
+/// or an effect (`false` or a table of parameters) takes a bool or a table (the
+/// deserialiser then tells an effect from a section); anything else keeps its kind.
+fn mismatch(existing: &Value, new: &Value) -> Option<String> {
+    let expected = match (existing, new) {
+        (Value::Float(_), Value::Float(_))
+        | (Value::Integer(_), Value::Integer(_))
+        | (Value::String(_), Value::String(_))
+        | (Value::Array(_), Value::Array(_))
+        | (Value::Datetime(_), Value::Datetime(_))
+        | (Value::Boolean(_), Value::Boolean(_))
+        | (Value::Table(_) | Value::Boolean(false), Value::Table(_) | Value::Boolean(_)) => {
+            return None
+        }
+        (Value::Table(t), _) => {
+            let known: Vec<&str> = t.keys().map(String::as_str).collect();
+            return Some(format!(
+                "this is a section, not a value: set one of its fields ({}) or, for an effect, true or false; got {}",
+                known.join(", "),
+                describe(new)
+            ));
+        }
+        (Value::Float(_), _) => "a number",
+        (Value::Integer(_), _) => "a whole number",
+        (Value::String(_), _) => "a name",
+        (Value::Array(_), _) => "a list [a, b, ...]",
+        (Value::Datetime(_), _) => "a date",
+        (Value::Boolean(false), _) => "true, false or a table { key = value, ... }",
+        (Value::Boolean(_), _) => "true or false",
+    };
+    Some(format!("expected {expected}, got {}", describe(new)))
+}
+
+fn describe(value: &Value) -> String {
+    match value {
+        Value::String(s) => format!("the text `{s}`"),
+        Value::Integer(i) => format!("the whole number {i}"),
+        Value::Float(x) => format!("the number {x}"),
+        Value::Boolean(b) => format!("`{b}`"),
+        Value::Table(_) => "a table".into(),
+        Value::Array(_) => "a list".into(),
+        Value::Datetime(d) => format!("the date {d}"),
+    }
+}
+
 /// `--set cell.gap_m=4` should mean 4.0, not the integer 4, when the field is a float.
 fn coerce_like(existing: &Value, new: Value) -> Value {
     match (existing, new) {
         (Value::Float(_), Value::Integer(i)) => Value::Float(i as f64),
         (_, v) => v,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Scene;
+
+    fn refused(text: &str) -> String {
+        let o: Override = text.parse().unwrap();
+        Scene::default()
+            .with_overrides(&[o])
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn a_refused_override_is_named_with_what_was_expected() {
+        for (text, field, says) in [
+            (
+                "drive.speed_m_s=abc",
+                "drive.speed_m_s",
+                "expected a number",
+            ),
+            ("seed=-1", "override `seed`", "-1"),
+            ("contact.friction_law=foo", "contact.friction_law", "foo"),
+            ("effects.gravity=maybe", "effects.gravity", "true or false"),
+            ("drive=3", "drive", "section"),
+        ] {
+            let e = refused(text);
+            assert!(e.contains(field) && e.contains(says), "{text}: {e}");
+            assert!(!e.contains("override ``"), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn non_finite_spellings_are_numbers_refused_by_the_range_check() {
+        for text in [
+            "drive.speed_m_s=NaN",
+            "drive.speed_m_s=inf",
+            "drive.speed_m_s=-Infinity",
+        ] {
+            let e = refused(text);
+            assert!(e.contains("scene field `drive.speed_m_s`"), "{text}: {e}");
+            assert!(e.contains("not a finite number"), "{text}: {e}");
+        }
     }
 }

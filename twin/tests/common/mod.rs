@@ -27,6 +27,8 @@ pub fn twin_with(scene: &Scene, beads: &[(DVec3, DVec3, DVec3)]) -> Twin {
     });
     let state = TwinState {
         steps: 0,
+        time_s: None,
+        step_s: None,
         speed_m_s: scene.drive.speed_m_s,
         load_pa: scene.drive.load_pa,
         bead_count: beads.len(),
