@@ -1,6 +1,7 @@
 //! The channel table: every topic and service of the node, as data. The node creates its
 //! publishers, subscriptions and services from it, the MCAP logger names its channels from
-//! it, and the README's table is [`readme_table`] rendered from it (a test holds them equal).
+//! it, and the book's ROS 2 page (`docs/src/ros2.md`) holds [`markdown_table`] rendered from it
+//! (a test holds them equal).
 //!
 //! Axes and frames. The twin's cell uses x = flow, y = up, z = across the channel toward the
 //! outer wall. On the wire everything is REP 103 (z up): x -> x, y -> z, z -> -y. So in
@@ -399,8 +400,8 @@ fn rate_text(rate: Rate) -> String {
     }
 }
 
-/// The README's channel and service tables, as markdown.
-pub fn readme_table() -> String {
+/// The channel and service tables of the book's ROS 2 page, as markdown.
+pub fn markdown_table() -> String {
     let mut out = String::from(
         "| topic | dir | type | units | frame | rate | QoS | meaning | mirrors |\n|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -459,12 +460,12 @@ mod tests {
     }
 
     #[test]
-    fn readme_holds_exactly_the_table() {
-        let readme = include_str!("../../README.md");
+    fn the_book_holds_exactly_the_table() {
+        let page = include_str!("../../docs/src/ros2.md");
         assert!(
-            readme.contains(&readme_table()),
-            "README.md's channel table differs from msgs::channels::readme_table(); paste this:\n{}",
-            readme_table()
+            page.contains(&markdown_table()),
+            "docs/src/ros2.md's channel table differs from msgs::channels::markdown_table(); paste this:\n{}",
+            markdown_table()
         );
     }
 }

@@ -5,10 +5,10 @@
 //! - [`schema`]: their `.msg` texts (verbatim copies of ROS 2 Kilted's), the rosbag2/MCAP
 //!   concatenated schema form and the RIHS01 type hashes.
 //! - [`channels`]: the channel table (topic, type, units, frame, QoS, rate, meaning, apparatus
-//!   channel) used by the node, the MCAP logger and the README.
+//!   channel) used by the node, the MCAP logger and the docs book.
 //!
 //! Only stock types are used, so that a stock rclpy with nothing built subscribes to every
-//! topic; the README says why each type was chosen.
+//! topic; the book's ROS 2 page (`docs/src/ros2.md`) says why each type was chosen.
 
 pub mod cdr;
 pub mod channels;
