@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The shared virtual-apparatus traces, whole, held against the paper scene: the figures and
-# reports in docs/hil_trace*_paper*.{png,json} and the verdicts in the README. Far longer than
+# reports in docs/hil_trace*_paper*.{png,json} and the verdicts in docs/src/hil.md. Far longer than
 # CI allows (about 20 and 35 minutes of one core each on a 2-core Xeon), so run by hand:
 #   bash examples/hil/full_traces.sh [OUT_DIR]
 # DDS stays on this machine: each run is inside its own private network namespace, loopback

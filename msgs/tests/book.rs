@@ -1,5 +1,5 @@
-//! The README and the docs book hold together: every relative link and image in README.md and
-//! in the pages under docs/src/ resolves to an existing file, every `#anchor` to a heading of
+//! The README and the docs book hold together: every relative link and image in README.md (and
+//! recordings/README.md, which points into the book) and in the pages under docs/src/ resolves to an existing file, every `#anchor` to a heading of
 //! the page it names (ids made as mdBook and GitHub make them), and every page is listed in
 //! docs/src/SUMMARY.md. (The ROS 2 page's channel table is checked in `msgs::channels`.)
 
@@ -8,6 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
 
 const README: &str = "README.md";
+const RECORDINGS_README: &str = "recordings/README.md";
 const BOOK_SRC: &str = "docs/src";
 const SUMMARY: &str = "docs/src/SUMMARY.md";
 
@@ -245,7 +246,7 @@ fn repository() -> (Repository, Vec<PathBuf>) {
 fn every_relative_link_of_the_readme_and_the_book_resolves() {
     let (repo, book_pages) = repository();
     assert!(book_pages.contains(&PathBuf::from(SUMMARY)), "{SUMMARY} is missing");
-    let mut pages = vec![PathBuf::from(README)];
+    let mut pages = vec![PathBuf::from(README), PathBuf::from(RECORDINGS_README)];
     pages.extend(book_pages);
     let broken = broken_links(&repo, &pages);
     assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
@@ -348,7 +349,7 @@ fn a_missing_image_fails() {
     let found = broken_after(|f| {
         f.remove(Path::new("docs/figure.png"));
     });
-    assert_eq!(found, ["README.md:3: `docs/figure.png`: no such file"]);
+    assert_eq!(found, ["README.md:4: `docs/figure.png`: no such file"]);
 }
 
 #[test]
