@@ -48,19 +48,21 @@ struct Link {
 }
 
 fn parser(markdown: &str) -> Parser<'_> {
-    Parser::new_ext(markdown, Options::ENABLE_TABLES | Options::ENABLE_HEADING_ATTRIBUTES)
+    Parser::new_ext(
+        markdown,
+        Options::ENABLE_TABLES | Options::ENABLE_HEADING_ATTRIBUTES,
+    )
 }
 
 fn links(markdown: &str) -> Vec<Link> {
     parser(markdown)
         .into_offset_iter()
         .filter_map(|(event, range)| match event {
-            Event::Start(Tag::Link { dest_url, .. }) | Event::Start(Tag::Image { dest_url, .. }) => {
-                Some(Link {
-                    target: dest_url.to_string(),
-                    line: markdown[..range.start].matches('\n').count() + 1,
-                })
-            }
+            Event::Start(Tag::Link { dest_url, .. })
+            | Event::Start(Tag::Image { dest_url, .. }) => Some(Link {
+                target: dest_url.to_string(),
+                line: markdown[..range.start].matches('\n').count() + 1,
+            }),
             _ => None,
         })
         .collect()
@@ -245,7 +247,10 @@ fn repository() -> (Repository, Vec<PathBuf>) {
 #[test]
 fn every_relative_link_of_the_readme_and_the_book_resolves() {
     let (repo, book_pages) = repository();
-    assert!(book_pages.contains(&PathBuf::from(SUMMARY)), "{SUMMARY} is missing");
+    assert!(
+        book_pages.contains(&PathBuf::from(SUMMARY)),
+        "{SUMMARY} is missing"
+    );
     let mut pages = vec![PathBuf::from(README), PathBuf::from(RECORDINGS_README)];
     pages.extend(book_pages);
     let broken = broken_links(&repo, &pages);
@@ -305,14 +310,25 @@ fn book_pages_of(files: &BTreeMap<PathBuf, String>) -> Vec<PathBuf> {
 #[test]
 fn the_example_passes() {
     let files = example();
-    assert_eq!(broken_links(&files, &pages_of(&files)), Vec::<String>::new());
-    assert_eq!(unlisted_pages(&files, &book_pages_of(&files)), Vec::<String>::new());
+    assert_eq!(
+        broken_links(&files, &pages_of(&files)),
+        Vec::<String>::new()
+    );
+    assert_eq!(
+        unlisted_pages(&files, &book_pages_of(&files)),
+        Vec::<String>::new()
+    );
 }
 
 #[test]
 fn heading_ids_are_made_as_mdbook_makes_them() {
     let ids = anchors(&example()[Path::new("docs/src/node.md")]);
-    let expected = ["the-node", "setpoints-and-time", "clock", "setpoints-and-time-1"];
+    let expected = [
+        "the-node",
+        "setpoints-and-time",
+        "clock",
+        "setpoints-and-time-1",
+    ];
     assert_eq!(ids, expected.iter().map(|s| s.to_string()).collect());
     assert_eq!(
         heading_id("MCAP layout: time, `log_time` & QoS"),
@@ -393,5 +409,8 @@ fn a_page_missing_from_the_summary_fails() {
     let found = broken_after(|f| {
         f.insert(PathBuf::from("docs/src/tiers.md"), "# Tiers\n".to_string());
     });
-    assert_eq!(found, ["docs/src/tiers.md is not listed in docs/src/SUMMARY.md"]);
+    assert_eq!(
+        found,
+        ["docs/src/tiers.md is not listed in docs/src/SUMMARY.md"]
+    );
 }
