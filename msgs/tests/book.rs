@@ -352,12 +352,63 @@ fn replace(files: &mut BTreeMap<PathBuf, String>, page: &str, from: &str, to: &s
 }
 
 #[test]
-fn a_link_to_a_missing_page_fails_naming_page_line_and_target() {
-    let found = broken_after(|f| replace(f, README, "docs/src/node.md#", "docs/src/nodes.md#"));
-    assert_eq!(
-        found,
-        ["README.md:3: `docs/src/nodes.md#setpoints-and-time`: no such file"]
-    );
+fn each_broken_link_is_reported_with_page_line_and_reason() {
+    let intro = "docs/src/intro.md";
+    // (page, text, its replacement, what the checker must say)
+    let cases = [
+        (
+            README,
+            "docs/src/node.md#",
+            "docs/src/nodes.md#",
+            "README.md:3: `docs/src/nodes.md#setpoints-and-time`: no such file",
+        ),
+        (
+            README,
+            "#setpoints-and-time",
+            "#setpoints",
+            "README.md:3: `docs/src/node.md#setpoints`: no heading with this anchor",
+        ),
+        (
+            README,
+            "(docs/figure.png)",
+            "(docs/figure.svg)",
+            "README.md:4: `docs/figure.svg`: no such file",
+        ),
+        (
+            intro,
+            "(#introduction)",
+            "(#intro)",
+            "docs/src/intro.md:3: `#intro`: no heading with this anchor",
+        ),
+        (
+            intro,
+            "../../src/",
+            "../../lib/",
+            "docs/src/intro.md:3: `../../lib/`: no such file",
+        ),
+        (
+            intro,
+            "../../src/",
+            "../../../src/",
+            "docs/src/intro.md:3: `../../../src/`: leads out of the repository",
+        ),
+        (
+            intro,
+            "../../src/",
+            "/src/",
+            "docs/src/intro.md:3: `/src/`: absolute path: links must be relative",
+        ),
+        (
+            intro,
+            "(../../README.md)",
+            "()",
+            "docs/src/intro.md:3: ``: empty link",
+        ),
+    ];
+    for (page, from, to, expected) in cases {
+        let found = broken_after(|f| replace(f, page, from, to));
+        assert_eq!(found, [expected], "{page}: `{from}` -> `{to}`");
+    }
 }
 
 #[test]
@@ -366,42 +417,6 @@ fn a_missing_image_fails() {
         f.remove(Path::new("docs/figure.png"));
     });
     assert_eq!(found, ["README.md:4: `docs/figure.png`: no such file"]);
-}
-
-#[test]
-fn a_link_to_a_missing_heading_fails() {
-    let found = broken_after(|f| replace(f, README, "#setpoints-and-time", "#setpoints"));
-    assert_eq!(
-        found,
-        ["README.md:3: `docs/src/node.md#setpoints`: no heading with this anchor"]
-    );
-    let found = broken_after(|f| replace(f, "docs/src/intro.md", "(#introduction)", "(#intro)"));
-    assert_eq!(
-        found,
-        ["docs/src/intro.md:3: `#intro`: no heading with this anchor"]
-    );
-}
-
-#[test]
-fn a_missing_folder_an_escape_and_an_absolute_path_fail() {
-    let found = broken_after(|f| replace(f, "docs/src/intro.md", "../../src/", "../../lib/"));
-    assert_eq!(found, ["docs/src/intro.md:3: `../../lib/`: no such file"]);
-    let found = broken_after(|f| replace(f, "docs/src/intro.md", "../../src/", "../../../src/"));
-    assert_eq!(
-        found,
-        ["docs/src/intro.md:3: `../../../src/`: leads out of the repository"]
-    );
-    let found = broken_after(|f| replace(f, "docs/src/intro.md", "../../src/", "/src/"));
-    assert_eq!(
-        found,
-        ["docs/src/intro.md:3: `/src/`: absolute path: links must be relative"]
-    );
-}
-
-#[test]
-fn an_empty_link_is_a_draft_only_in_the_summary() {
-    let found = broken_after(|f| replace(f, "docs/src/intro.md", "(../../README.md)", "()"));
-    assert_eq!(found, ["docs/src/intro.md:3: ``: empty link"]);
 }
 
 #[test]
