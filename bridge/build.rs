@@ -4,9 +4,21 @@
 use std::process::Command;
 
 fn main() {
-    // A commit moves the branch ref; re-describe then.
-    println!("cargo:rerun-if-changed=../.git/HEAD");
-    println!("cargo:rerun-if-changed=../.git/refs/heads");
+    // A commit moves the branch ref; re-describe then. In a worktree `.git` is a file, and
+    // HEAD and the refs live in the directories git names.
+    let git_dir = |flag: &str| {
+        Command::new("git")
+            .args(["rev-parse", "--path-format=absolute", flag])
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .and_then(|o| String::from_utf8(o.stdout).ok())
+            .map(|s| s.trim().to_string())
+    };
+    let head_dir = git_dir("--git-dir").unwrap_or_else(|| "../.git".into());
+    let refs_dir = git_dir("--git-common-dir").unwrap_or_else(|| "../.git".into());
+    println!("cargo:rerun-if-changed={head_dir}/HEAD");
+    println!("cargo:rerun-if-changed={refs_dir}/refs/heads");
     println!("cargo:rerun-if-env-changed=SHEARTWIN_GIT_DESCRIBE");
     let describe = std::env::var("SHEARTWIN_GIT_DESCRIBE").ok().or_else(|| {
         Command::new("git")
