@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use twin::{DaqSample, Scene, Twin};
+use twin::{DaqSample, Scene};
 
 use crate::mcap_log::{self, McapLog, RunInfo};
 use crate::node::wire::{daq_messages, WireGeometry};
@@ -68,17 +68,23 @@ pub fn record(
     path: &Path,
     info: &RunInfo,
 ) -> Result<(Vec<DaqSample>, u64), BridgeError> {
-    let mut twin = Twin::new(scene)?;
+    let mut engine = crate::scene_file::new_engine(scene, None)?;
     let geometry = WireGeometry::from_scene(scene);
     let mut log = McapLog::create(path, info)?;
-    let steps = (sim_time_s / twin.step_s()).round() as u64;
+    let periods = (sim_time_s / engine.period_s()).round() as u64;
+    let end = engine.periods() + periods;
     let mut samples = Vec::new();
-    for _ in 0..steps {
-        if let Some(s) = twin.step() {
-            log.write_daq(&daq_messages(&s, &geometry), mcap_log::unix_now_ns())?;
-            samples.push(s);
+    let mut logged = Ok(());
+    // Each sample is logged as it comes, so a killed run leaves its completed chunks.
+    engine.within(&mut |engine| {
+        while engine.periods() < end && logged.is_ok() {
+            if let Some(s) = engine.step() {
+                logged = log.write_daq(&daq_messages(&s, &geometry), mcap_log::unix_now_ns());
+                samples.push(s);
+            }
         }
-    }
+    });
+    logged?;
     let messages = log.finish()?;
     Ok((samples, messages))
 }

@@ -1,9 +1,11 @@
-//! Loading a scene: a file (or the default paper scene) plus `--set` overrides.
+//! Loading a scene: a file (or the default paper scene) plus `--set` overrides; and the
+//! engine of a scene, from a checkpoint when one is given.
 
 use std::path::Path;
 
+use twin::engine::{self, CheckpointFile};
 use twin::scene::Override;
-use twin::{Scene, Twin, TwinState};
+use twin::{Checkpoint, Engine, Scene};
 
 use crate::BridgeError;
 
@@ -29,19 +31,25 @@ pub fn parse_overrides(sets: &[String]) -> Result<Vec<Override>, BridgeError> {
         .collect()
 }
 
-/// A checkpoint (`sheartwin simulate --save-state`).
-pub fn load_state(path: &Path) -> Result<TwinState, BridgeError> {
+/// A checkpoint (`sheartwin simulate --save-state`): the engine's envelope, or a bare
+/// particle state as files written before the envelope hold.
+pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, BridgeError> {
     let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| BridgeError::File {
+    let file: CheckpointFile = serde_json::from_str(&text).map_err(|e| BridgeError::File {
         path: path.to_path_buf(),
         reason: format!("not a sheartwin state: {e}"),
-    })
+    })?;
+    Ok(file.into_checkpoint())
 }
 
-/// The twin of `scene`: from a checkpoint when given, else a newly packed bed.
-pub fn new_twin(scene: &Scene, state: Option<&Path>) -> Result<Twin, BridgeError> {
-    match state {
-        Some(path) => Ok(Twin::from_state(scene, &load_state(path)?)?),
-        None => Ok(Twin::new(scene)?),
-    }
+/// Writes `engine`'s checkpoint to `path`.
+pub fn save_checkpoint(engine: &dyn Engine, path: &Path) -> Result<(), BridgeError> {
+    let text = serde_json::to_string(&engine.checkpoint()).expect("checkpoints serialise");
+    std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))
+}
+
+/// The engine of `scene`: from a checkpoint when given, else from the scene's initial state.
+pub fn new_engine(scene: &Scene, state: Option<&Path>) -> Result<Box<dyn Engine>, BridgeError> {
+    let checkpoint = state.map(load_checkpoint).transpose()?;
+    Ok(engine::build(scene, checkpoint.as_ref())?)
 }

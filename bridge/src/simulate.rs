@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use twin::engine::Summary;
 
 use crate::BridgeError;
 
@@ -40,14 +41,21 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             args.sim_time
         )));
     }
-    let mut twin = crate::scene_file::new_twin(&scene, args.load_state.as_deref())?;
-    let steps = (args.sim_time / twin.step_s()).round() as u64;
+    let mut engine = crate::scene_file::new_engine(&scene, args.load_state.as_deref())?;
+    let steps = (args.sim_time / engine.period_s()).round() as u64;
+    let identity = engine.identity();
+    let settings: Vec<String> = engine
+        .metadata()
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
     eprintln!(
-        "scene `{}`: {} beads, {} steps of {:e} s",
-        scene.name,
-        twin.particle_count(),
+        "scene `{}` on the {} engine ({}): {} steps of {:e} s",
+        identity.scene,
+        identity.tier,
+        settings.join(", "),
         steps,
-        twin.step_s()
+        engine.period_s()
     );
     let bar = ProgressBar::new(steps);
     bar.set_style(
@@ -69,10 +77,9 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         );
     }
     let tick = (steps / 200).max(1);
-    // Step inside the twin's pool, so no step pays for a hand-over between threads.
-    let pool = twin.thread_pool();
-    pool.install(|| for k in 0..steps {
-        if let Some(s) = twin.step() {
+    // In the engine's own context, so no step pays for a hand-over between threads.
+    engine.within(&mut |engine| for k in 0..steps {
+        if let Some(s) = engine.step() {
             if args.print_samples {
                 bar.suspend(|| {
                     println!(
@@ -95,7 +102,8 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         }
     });
     bar.finish_and_clear();
-    let summary = twin.summary();
+    let summary = engine.summary();
+    let Summary::Particles(summary) = &summary;
     eprintln!(
         "{:.3e} particle-steps/s, real-time factor {:.2e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa; overlap mean {:.4} % max {:.3} % of D",
         summary.particle_steps_per_s,
@@ -116,8 +124,7 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
     }
     if let Some(path) = &args.save_state {
-        let text = serde_json::to_string(&twin.state()).expect("state serialises");
-        std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
+        crate::scene_file::save_checkpoint(engine.as_ref(), path)?;
     }
     Ok(())
 }

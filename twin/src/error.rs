@@ -2,6 +2,8 @@
 
 use thiserror::Error;
 
+use crate::setpoint::{Refusal, RefusalText, SetpointKind};
+
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum TwinError {
     /// A scene field holds a value outside what the twin accepts.
@@ -20,13 +22,18 @@ pub enum TwinError {
     /// A `--set key=value` that names no field or does not parse.
     #[error("override `{text}`: {reason}")]
     Override { text: String, reason: String },
-    /// A setpoint that the twin refuses; the run goes on unchanged.
-    #[error("setpoint {name} = {value} refused: {allowed}")]
+    /// A setpoint that an engine refuses; the run goes on unchanged. `name` is the field
+    /// it sets (`speed_m_s`, `load_pa`).
+    #[error("{}", RefusalText { kind: *kind, value: *value, refusal })]
     Setpoint {
         name: &'static str,
+        kind: SetpointKind,
         value: f64,
-        allowed: String,
+        refusal: Refusal,
     },
+    /// A checkpoint written by another engine (tier).
+    #[error("a checkpoint of the `{found}` engine cannot start the `{engine}` engine")]
+    CheckpointTier { found: String, engine: String },
     /// The initial packing could not be built.
     #[error("initial packing: {0}")]
     Packing(String),

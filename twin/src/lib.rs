@@ -3,16 +3,23 @@
 //! A fixed-step rigid-sphere simulation of a periodic section of a granular annular shear
 //! cell (Sawyer & Tichy 2001), and a kinetic-theory continuum model of the same cell.
 //! No I/O, no async, no ROS: the `sheartwin` binary in `bridge/` does those.
+//!
+//! Every way of computing the twin's channels implements [`Engine`] (see [`engine`]); the
+//! particle simulation is [`Twin`].
 
 pub mod continuum;
 pub mod dynamics;
+pub mod engine;
 mod error;
 pub mod geometry;
 pub mod measure;
 pub mod pipeline;
 pub mod scene;
+pub mod setpoint;
 
+pub use engine::{Checkpoint, Engine};
 pub use error::TwinError;
 pub use measure::{DaqSample, WallReading};
 pub use pipeline::{RunSummary, StabilityWarning, Twin, TwinState};
 pub use scene::Scene;
+pub use setpoint::{Setpoint, SetpointKind, SetpointQueue};

@@ -20,10 +20,9 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use msgs::channels::DEFAULT_NAMESPACE;
 use serde::Serialize;
-use twin::Scene;
+use twin::{Scene, SetpointKind};
 
-use crate::node::setpoints::SetpointKind;
-use crate::scene_file::{load_scene, new_twin, parse_overrides};
+use crate::scene_file::{load_scene, new_engine, parse_overrides};
 use crate::BridgeError;
 use compare::Comparison;
 use spec::Tolerance;
@@ -297,7 +296,7 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
     }
     // A checkpoint is checked against the scene here, before any DDS starts.
     let start_time_s = match &args.load_state {
-        Some(p) => new_twin(&scene, Some(p))?.time_s(),
+        Some(p) => new_engine(&scene, Some(p))?.time_s(),
         None => 0.0,
     };
     let inputs = setpoint_plan(&trace, start_time_s, conditioning_s);

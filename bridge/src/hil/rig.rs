@@ -20,10 +20,10 @@ use msgs::types::{
 use msgs::RosMessage;
 use ros2_client::qos::{History, QosProfile, WhenFull};
 use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName, Subscription};
+use twin::SetpointKind;
 
 use super::trace::{quantities, Decoded, Quantity, Series};
 use crate::node::ros::{context, environment, publisher, ros_err, runtime, subscription};
-use crate::node::setpoints::SetpointKind;
 use crate::node::wire::{load_setpoint, speed_setpoint};
 use crate::BridgeError;
 

@@ -8,11 +8,10 @@ use std::path::{Path, PathBuf};
 
 use msgs::channels::{ChannelId, CHANNELS};
 use msgs::types::{FluidPressure, Range, TwistStamped, WrenchStamped};
-use twin::Scene;
+use twin::{setpoint, Scene, SetpointKind};
 
 use crate::mcap_log::read::{self, bad, decode};
 use crate::mcap_log::RUN_METADATA;
-use crate::node::setpoints::{Setpoint, SetpointKind};
 use crate::BridgeError;
 
 /// Name of the metadata record `sheartwin import` writes.
@@ -272,12 +271,7 @@ impl Trace {
                         time_s: m.log_time as f64 * 1e-9,
                     };
                     // A setpoint the rig (or the twin) refused is no input.
-                    let setpoint = Setpoint {
-                        kind,
-                        value,
-                        stamp_ns: 0,
-                    };
-                    if setpoint.refusal().is_none() {
+                    if setpoint::check(kind, value).is_ok() {
                         inputs.push(input);
                     }
                 }

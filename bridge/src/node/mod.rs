@@ -8,7 +8,6 @@
 //! stalled simulation never blocks ROS.
 
 pub(crate) mod ros;
-pub(crate) mod setpoints;
 mod sim;
 pub(crate) mod wire;
 
@@ -109,7 +108,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
     let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
-    let twin = crate::scene_file::new_twin(&scene, args.load_state.as_deref())?;
+    let engine = crate::scene_file::new_engine(&scene, args.load_state.as_deref())?;
     let mcap = if args.no_log {
         None
     } else {
@@ -133,13 +132,19 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
         let (event_tx, event_rx) = crossbeam_channel::unbounded();
         // Through the publish loop, so that the log keeps it as it keeps every event.
+        let identity = engine.identity();
+        let settings: Vec<String> = engine
+            .metadata()
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
         let _ = event_tx.send(sim::Event::Log(
             sim::Level::Info,
             format!(
-                "scene `{}`: {} beads, step {} s, DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
-                scene.name,
-                twin.particle_count(),
-                scene.time.step_s,
+                "scene `{}` on the {} engine ({}), DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
+                identity.scene,
+                identity.tier,
+                settings.join(", "),
                 scene.measure.sample_s,
                 args.pace.name(),
                 args.namespace
@@ -155,7 +160,6 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
             mcap,
         };
         let config = sim::SimConfig {
-            scene,
             pace: args.pace,
             duration_s: args.duration,
             start_paused: args.paused,
@@ -167,7 +171,7 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         };
         let sim_thread = std::thread::Builder::new()
             .name("twin".into())
-            .spawn(move || sim::run(config, twin, channels))
+            .spawn(move || sim::run(config, engine, channels))
             .map_err(|e| BridgeError::Ros(format!("simulation thread: {e}")))?;
         let (done_tx, done_rx) = tokio::sync::oneshot::channel();
         let publish_thread = std::thread::Builder::new()
@@ -204,9 +208,12 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         Ok::<_, BridgeError>(end)
     })?;
     runtime.shutdown_timeout(Duration::from_secs(1));
+    let rate = end
+        .particle_steps_per_s
+        .map_or(String::new(), |r| format!(", {r:.0} particle-steps/s"));
     eprintln!(
-        "sheartwin: stopped at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures, {:.0} particle-steps/s",
-        end.time_s, end.wall_s, end.published_samples, end.publish_failures, end.particle_steps_per_s
+        "sheartwin: stopped at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures{rate}",
+        end.time_s, end.wall_s, end.published_samples, end.publish_failures
     );
     Ok(())
 }

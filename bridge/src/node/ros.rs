@@ -26,8 +26,8 @@ use ros2_client::{
 };
 use rustdds::DomainParticipantBuilder;
 use tokio::sync::oneshot;
+use twin::{Setpoint, SetpointKind};
 
-use super::setpoints::{Setpoint, SetpointKind};
 use super::sim::{Command, Event, Handoff, Level, Reply, Stats};
 use super::wire::{daq_messages, WireGeometry};
 use crate::mcap_log::McapLog;
@@ -376,7 +376,7 @@ pub fn rosout(log: &NodeLoggingHandle, level: Level, text: &str) {
 pub struct RunEnd {
     pub time_s: f64,
     pub wall_s: f64,
-    pub particle_steps_per_s: f64,
+    pub particle_steps_per_s: Option<f64>,
     pub published_samples: u64,
     pub publish_failures: u64,
 }
@@ -572,7 +572,8 @@ fn diagnostics(
                 kv("real_time_factor", format!("{:.6}", s.real_time_factor)),
                 kv(
                     "particle_steps_per_s",
-                    format!("{:.0}", s.particle_steps_per_s),
+                    s.particle_steps_per_s
+                        .map_or("n/a".to_string(), |r| format!("{r:.0}")),
                 ),
                 kv("pace", pace.to_string()),
                 kv("paused", s.paused.to_string()),

@@ -1,5 +1,7 @@
-//! The simulation thread: steps the twin, applies stamped setpoints at their step, paces sim
-//! time to wall time, and hands samples to the ROS side without ever waiting for it.
+//! The simulation thread, the node's driver loop: steps the engine one period at a time,
+//! applies stamped setpoints before their period ([`SetpointQueue`]), paces sim time to wall
+//! time, and hands samples to the ROS side without ever waiting for it. It knows engines only
+//! through [`Engine`].
 
 use std::collections::HashSet;
 use std::mem::Discriminant;
@@ -7,9 +9,9 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use tokio::sync::oneshot;
-use twin::{DaqSample, Scene, StabilityWarning, Twin, TwinState};
+use twin::engine::Cost;
+use twin::{DaqSample, Engine, Setpoint, SetpointKind, SetpointQueue, StabilityWarning};
 
-use super::setpoints::{Setpoint, SetpointKind, SetpointQueue};
 use super::Pace;
 
 /// The answer to a pause / resume / reset request.
@@ -47,7 +49,8 @@ pub enum Level {
 pub struct Stats {
     pub time_s: f64,
     pub real_time_factor: f64,
-    pub particle_steps_per_s: f64,
+    /// For engines with particles.
+    pub particle_steps_per_s: Option<f64>,
     /// Setpoints received so far (accepted or not): a controller's handshake.
     pub received: u64,
     pub refused: u64,
@@ -73,7 +76,8 @@ pub enum Event {
     Finished {
         time_s: f64,
         wall_s: f64,
-        particle_steps_per_s: f64,
+        /// Over the engine's own stepping time, for engines with particles.
+        particle_steps_per_s: Option<f64>,
     },
 }
 
@@ -84,7 +88,6 @@ const STATS_PERIOD: Duration = Duration::from_secs(1);
 const MAX_LAG: Duration = Duration::from_millis(100);
 
 pub struct SimConfig {
-    pub scene: Scene,
     pub pace: Pace,
     pub duration_s: Option<f64>,
     pub start_paused: bool,
@@ -103,35 +106,36 @@ pub fn monotonic_ns() -> i64 {
 
 struct Sim {
     config: SimConfig,
-    initial: TwinState,
-    twin: Twin,
     io: Channels,
     queue: SetpointQueue,
     paused: bool,
     stop: bool,
+    /// Sim time at the start (0, or a checkpoint's): the duration counts from it.
+    start_time_s: f64,
     /// Pacing anchor: wall instant and sim time that correspond.
     anchor: (Instant, f64),
     received: u64,
     refused: u64,
     last_refusal: Option<String>,
     dropped: u64,
-    window: (Instant, f64, u64),
+    /// Report window: wall instant, sim time and cost at its start.
+    window: (Instant, f64, Cost),
     reported: HashSet<Discriminant<StabilityWarning>>,
     run_started: Instant,
-    run_steps: u64,
-    run_busy_s: f64,
+    /// The run's cost before the engine's latest (re)start, and the engine's cost then.
+    cost_before: Cost,
+    stretch_start: Cost,
 }
 
-/// Runs until stopped or the duration is reached; the twin is already built.
-pub fn run(config: SimConfig, twin: Twin, io: Channels) {
+/// Runs until stopped or the duration is reached; the engine is already built.
+pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
     let now = Instant::now();
     let paused = config.start_paused;
     let mut sim = Sim {
-        initial: twin.state(),
-        anchor: (now, twin.time_s()),
-        window: (now, twin.time_s(), twin.step_count()),
+        start_time_s: engine.time_s(),
+        anchor: (now, engine.time_s()),
+        window: (now, engine.time_s(), engine.cost()),
         config,
-        twin,
         io,
         queue: SetpointQueue::default(),
         paused,
@@ -142,66 +146,68 @@ pub fn run(config: SimConfig, twin: Twin, io: Channels) {
         dropped: 0,
         reported: HashSet::new(),
         run_started: now,
-        run_steps: 0,
-        run_busy_s: 0.0,
+        cost_before: Cost::default(),
+        stretch_start: engine.cost(),
     };
-    // Step inside the twin's own pool: its stages then run in place, with no hand-over
-    // between threads at every step.
-    let pool = sim.twin.thread_pool();
-    pool.install(|| sim.main_loop());
+    // In the engine's own context (the particle twin's pool): no step pays for a hand-over
+    // between threads.
+    engine.within(&mut |engine| sim.main_loop(engine));
     let wall_s = sim.run_started.elapsed().as_secs_f64();
-    let particle_steps_per_s =
-        sim.run_steps as f64 * sim.twin.particle_count() as f64 / sim.run_busy_s.max(1e-9);
+    let cost = sim.run_cost(engine.as_ref());
     let _ = sim.io.events.send(Event::Finished {
-        time_s: sim.twin.time_s(),
+        time_s: engine.time_s(),
         wall_s,
-        particle_steps_per_s,
+        particle_steps_per_s: cost.particle_steps_per_s(),
     });
 }
 
 impl Sim {
-    fn main_loop(&mut self) {
+    fn main_loop(&mut self, engine: &mut dyn Engine) {
         let mut last_stats = Instant::now();
         while !self.stop {
             if self.paused {
                 let wait = STATS_PERIOD.saturating_sub(last_stats.elapsed());
                 match self.io.commands.recv_timeout(wait) {
-                    Ok(c) => self.handle(c),
+                    Ok(c) => self.handle(c, engine),
                     Err(RecvTimeoutError::Timeout) => {}
                     Err(RecvTimeoutError::Disconnected) => return,
                 }
                 if last_stats.elapsed() >= STATS_PERIOD {
                     last_stats = Instant::now();
-                    self.report();
+                    self.report(engine);
                 }
                 continue;
             }
             while let Ok(c) = self.io.commands.try_recv() {
-                self.handle(c);
+                self.handle(c, engine);
             }
             if self.stop || self.paused {
                 continue;
             }
             if let Some(d) = self.config.duration_s {
-                let ran_s = self.twin.time_s() - self.initial_time_s();
-                if ran_s >= d - 0.5 * self.twin.step_s() {
+                let ran_s = engine.time_s() - self.start_time_s;
+                if ran_s >= d - 0.5 * engine.period_s() {
                     return;
                 }
             }
-            self.apply_due();
-            let busy = Instant::now();
-            let sample = self.twin.step();
-            self.run_busy_s += busy.elapsed().as_secs_f64();
-            self.run_steps += 1;
-            if let Some(sample) = sample {
+            for refusal in self.queue.apply_due(engine) {
+                self.refuse(refusal.to_string());
+            }
+            if let Some(sample) = engine.step() {
                 self.hand_over(sample);
-                self.pace();
+                self.pace(engine);
             }
             if last_stats.elapsed() >= STATS_PERIOD {
                 last_stats = Instant::now();
-                self.report();
+                self.report(engine);
             }
         }
+    }
+
+    /// What the whole run has cost, across resets.
+    fn run_cost(&self, engine: &dyn Engine) -> Cost {
+        self.cost_before
+            .plus(&engine.cost().since(&self.stretch_start))
     }
 
     fn hand_over(&mut self, sample: DaqSample) {
@@ -218,23 +224,23 @@ impl Sim {
     }
 
     /// Realtime: waits (still answering commands) while sim time runs ahead of wall time.
-    fn pace(&mut self) {
+    fn pace(&mut self, engine: &mut dyn Engine) {
         if self.config.pace != Pace::Realtime {
             return;
         }
         loop {
-            let sim_ahead = self.twin.time_s() - self.anchor.1;
+            let sim_ahead = engine.time_s() - self.anchor.1;
             let target = self.anchor.0 + Duration::from_secs_f64(sim_ahead.max(0.0));
             let now = Instant::now();
             if now >= target {
                 if now - target > MAX_LAG {
-                    self.anchor = (now, self.twin.time_s());
+                    self.anchor = (now, engine.time_s());
                 }
                 return;
             }
             match self.io.commands.recv_timeout(target - now) {
                 Ok(c) => {
-                    self.handle(c);
+                    self.handle(c, engine);
                     if self.stop || self.paused {
                         return;
                     }
@@ -248,9 +254,9 @@ impl Sim {
         }
     }
 
-    fn handle(&mut self, command: Command) {
+    fn handle(&mut self, command: Command, engine: &mut dyn Engine) {
         match command {
-            Command::Setpoint(s, wire) => self.receive_setpoint(s, wire),
+            Command::Setpoint(s, wire) => self.receive_setpoint(s, wire, engine),
             Command::Pause(reply) => {
                 let r = if self.paused {
                     Reply {
@@ -261,11 +267,11 @@ impl Sim {
                     self.paused = true;
                     self.log(
                         Level::Info,
-                        format!("paused at sim time {:.6} s", self.twin.time_s()),
+                        format!("paused at sim time {:.6} s", engine.time_s()),
                     );
                     Reply {
                         success: true,
-                        message: format!("paused at sim time {:.6} s", self.twin.time_s()),
+                        message: format!("paused at sim time {:.6} s", engine.time_s()),
                     }
                 };
                 let _ = reply.send(r);
@@ -273,14 +279,14 @@ impl Sim {
             Command::Resume(reply) => {
                 let r = if self.paused {
                     self.paused = false;
-                    self.restart_clocks();
+                    self.restart_clocks(engine);
                     self.log(
                         Level::Info,
-                        format!("resumed at sim time {:.6} s", self.twin.time_s()),
+                        format!("resumed at sim time {:.6} s", engine.time_s()),
                     );
                     Reply {
                         success: true,
-                        message: format!("resumed at sim time {:.6} s", self.twin.time_s()),
+                        message: format!("resumed at sim time {:.6} s", engine.time_s()),
                     }
                 } else {
                     Reply {
@@ -291,13 +297,14 @@ impl Sim {
                 let _ = reply.send(r);
             }
             Command::Reset(reply) => {
-                let r = match Twin::from_state(&self.config.scene, &self.initial) {
-                    Ok(mut twin) => {
-                        twin.use_thread_pool(self.twin.thread_pool());
-                        self.twin = twin;
+                let before = engine.cost().since(&self.stretch_start);
+                let r = match engine.reset() {
+                    Ok(()) => {
+                        self.cost_before = self.cost_before.plus(&before);
+                        self.stretch_start = engine.cost();
                         self.queue.clear();
                         self.reported.clear();
-                        self.restart_clocks();
+                        self.restart_clocks(engine);
                         self.log(
                             Level::Info,
                             "reset to the scene's initial state (sim time 0)".into(),
@@ -306,7 +313,7 @@ impl Sim {
                             success: true,
                             message: format!(
                                 "reset to the initial state at sim time {:.6} s",
-                                self.twin.time_s()
+                                engine.time_s()
                             ),
                         }
                     }
@@ -321,46 +328,26 @@ impl Sim {
         }
     }
 
-    /// Sim time at the start (0, or a checkpoint's).
-    fn initial_time_s(&self) -> f64 {
-        self.initial.steps as f64 * self.twin.step_s()
-    }
-
-    fn restart_clocks(&mut self) {
+    fn restart_clocks(&mut self, engine: &dyn Engine) {
         let now = Instant::now();
-        self.anchor = (now, self.twin.time_s());
-        self.window = (now, self.twin.time_s(), self.twin.step_count());
+        self.anchor = (now, engine.time_s());
+        self.window = (now, engine.time_s(), engine.cost());
     }
 
-    fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>) {
+    fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>, engine: &dyn Engine) {
         self.received += 1;
-        let step_s = self.twin.step_s();
-        let time_s = if let Some(reason) = s.refusal() {
-            self.refuse(reason);
-            self.twin.time_s()
-        } else {
-            // A stamp already past takes effect at the next step.
-            let due = s.due_step(step_s).max(self.twin.step_count());
-            self.queue.push(due, s);
-            due as f64 * step_s
+        let time_s = match self.queue.submit(s, engine) {
+            Ok(due_s) => due_s,
+            Err(refusal) => {
+                self.refuse(refusal.to_string());
+                engine.time_s()
+            }
         };
         let _ = self.io.events.send(Event::SetpointLogged {
             kind: s.kind,
             wire,
             time_s,
         });
-    }
-
-    fn apply_due(&mut self) {
-        for s in self.queue.take_due(self.twin.step_count()) {
-            let result = match s.kind {
-                SetpointKind::Speed => self.twin.set_speed(s.value),
-                SetpointKind::Load => self.twin.set_load(s.value),
-            };
-            if let Err(e) = result {
-                self.refuse(e.to_string());
-            }
-        }
     }
 
     fn refuse(&mut self, reason: String) {
@@ -373,11 +360,10 @@ impl Sim {
         let _ = self.io.events.send(Event::Log(level, text));
     }
 
-    fn report(&mut self) {
-        let (since, sim0, steps0) = self.window;
+    fn report(&mut self, engine: &dyn Engine) {
+        let (since, sim0, cost0) = self.window;
         let wall_s = since.elapsed().as_secs_f64().max(1e-9);
-        let particles = self.twin.particle_count() as f64;
-        let warnings = self.twin.warnings();
+        let warnings = engine.warnings();
         let kinds: HashSet<_> = warnings.iter().map(std::mem::discriminant).collect();
         for w in &warnings {
             if !self.reported.contains(&std::mem::discriminant(w)) {
@@ -385,10 +371,11 @@ impl Sim {
             }
         }
         self.reported = kinds;
+        let cost = engine.cost();
         let stats = Stats {
-            time_s: self.twin.time_s(),
-            real_time_factor: (self.twin.time_s() - sim0) / wall_s,
-            particle_steps_per_s: (self.twin.step_count() - steps0) as f64 * particles / wall_s,
+            time_s: engine.time_s(),
+            real_time_factor: (engine.time_s() - sim0) / wall_s,
+            particle_steps_per_s: cost.since(&cost0).particle_steps.map(|n| n / wall_s),
             received: self.received,
             refused: self.refused,
             last_refusal: self.last_refusal.clone(),
@@ -396,7 +383,7 @@ impl Sim {
             warnings: warnings.iter().map(|w| w.to_string()).collect(),
             paused: self.paused,
         };
-        self.window = (Instant::now(), self.twin.time_s(), self.twin.step_count());
+        self.window = (Instant::now(), engine.time_s(), cost);
         let _ = self.io.events.send(Event::Stats(stats));
     }
 }

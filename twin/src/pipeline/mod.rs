@@ -12,6 +12,7 @@
 //! 9. `measure`: blocks, samples, profiles, stability checks.
 
 mod checks;
+mod engine;
 mod ledger;
 mod state;
 mod summary;
@@ -33,7 +34,8 @@ use crate::dynamics::forces::{self, BodyForce, Centripetal, Gravity};
 use crate::dynamics::{packing, Beads, Lid, LidDynamics, Material};
 use crate::geometry::{CellGeometry, NeighbourList};
 use crate::measure::{DaqSample, Meter, MeterGeometry, MeterInput};
-use crate::scene::{Boundary, Effect, LidMode, Scene, LOAD_RANGE_PA, SPEED_RANGE_M_S};
+use crate::scene::{Boundary, Effect, LidMode, Scene};
+use crate::setpoint::{self, SetpointKind};
 use crate::TwinError;
 
 /// One running simulation of the cell.
@@ -57,6 +59,8 @@ pub struct Twin {
     load_pa: f64,
     wall_time_s: f64,
     pool: Arc<rayon::ThreadPool>,
+    /// The state it was built or restored with: what a reset returns to.
+    origin: Option<Arc<TwinState>>,
 }
 
 impl Twin {
@@ -67,6 +71,12 @@ impl Twin {
     /// `init.compression_speed_m_s` before the run starts, as a lab (or a DEM code)
     /// would fill the cell.
     pub fn new(scene: &Scene) -> Result<Twin, TwinError> {
+        let mut twin = Self::pack(scene)?;
+        twin.origin = Some(Arc::new(twin.state()));
+        Ok(twin)
+    }
+
+    fn pack(scene: &Scene) -> Result<Twin, TwinError> {
         scene.validate()?;
         let geometry = CellGeometry::from_scene(scene);
         let count = scene.bead_count();
@@ -140,6 +150,7 @@ impl Twin {
         let mut twin = Self::assemble(scene, geometry, state.beads.clone(), lid, state.steps);
         twin.set_speed(state.speed_m_s)?;
         twin.set_load(state.load_pa)?;
+        twin.origin = Some(Arc::new(state.clone()));
         Ok(twin)
     }
 
@@ -251,6 +262,7 @@ impl Twin {
             load_pa: scene.drive.load_pa,
             wall_time_s: 0.0,
             pool: Arc::new(build_pool(0).expect("the default thread pool builds")),
+            origin: None,
             beads,
         };
         twin.set_speed(scene.drive.speed_m_s).expect("validated");
@@ -262,7 +274,7 @@ impl Twin {
     /// Changes the sliding speed from the next step on. Out-of-range or non-finite values
     /// are refused and nothing changes.
     pub fn set_speed(&mut self, speed_m_s: f64) -> Result<(), TwinError> {
-        check_setpoint("speed_m_s", speed_m_s, SPEED_RANGE_M_S)?;
+        setpoint::check(SetpointKind::Speed, speed_m_s)?;
         self.speed_m_s = speed_m_s;
         let g = &self.geometry;
         let moving = self
@@ -293,7 +305,7 @@ impl Twin {
     /// Changes the load setpoint (normal stress carried by the beads, lid weight
     /// included) from the next step on. Refused like [`Twin::set_speed`].
     pub fn set_load(&mut self, load_pa: f64) -> Result<(), TwinError> {
-        check_setpoint("load_pa", load_pa, LOAD_RANGE_PA)?;
+        setpoint::check(SetpointKind::Load, load_pa)?;
         self.load_pa = load_pa;
         Ok(())
     }
@@ -641,16 +653,4 @@ fn build_pool(threads: usize) -> Result<rayon::ThreadPool, TwinError> {
         .map_err(|e| {
             TwinError::SceneConflict(format!("cannot start {threads} worker threads: {e}"))
         })
-}
-
-fn check_setpoint(name: &'static str, value: f64, (min, max): (f64, f64)) -> Result<(), TwinError> {
-    if value.is_finite() && value >= min && value <= max {
-        Ok(())
-    } else {
-        Err(TwinError::Setpoint {
-            name,
-            value,
-            allowed: format!("allowed range is [{min}, {max}]"),
-        })
-    }
 }

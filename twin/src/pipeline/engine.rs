@@ -1,0 +1,125 @@
+//! The particle twin as an [`Engine`]: one period is one time step.
+
+use std::sync::Arc;
+
+use crate::engine::{Checkpoint, Cost, Engine, Identity, Payload, Summary};
+use crate::measure::DaqSample;
+use crate::setpoint::SetpointKind;
+use crate::{Scene, StabilityWarning, TwinError};
+
+use super::{Twin, TwinState};
+
+impl Twin {
+    /// The tier name of the particle twin.
+    pub const TIER: &'static str = "particles";
+
+    /// Restores a checkpoint of this tier (see [`Twin::from_state`]).
+    pub fn from_checkpoint(scene: &Scene, checkpoint: &Checkpoint) -> Result<Twin, TwinError> {
+        match &checkpoint.payload {
+            Payload::Particles(state) if checkpoint.tier == Twin::TIER => {
+                Twin::from_state(scene, state)
+            }
+            _ => Err(TwinError::CheckpointTier {
+                found: checkpoint.tier.clone(),
+                engine: Twin::TIER.to_string(),
+            }),
+        }
+    }
+
+    /// Replaces this twin by one restored from `state`, on the same worker pool.
+    fn replace_with(&mut self, state: &TwinState) -> Result<(), TwinError> {
+        let mut restored = Twin::from_state(&self.scene, state)?;
+        restored.pool = Arc::clone(&self.pool);
+        *self = restored;
+        Ok(())
+    }
+}
+
+impl Engine for Twin {
+    fn identity(&self) -> Identity {
+        Identity {
+            tier: Twin::TIER,
+            scene: self.scene.name.clone(),
+        }
+    }
+
+    fn metadata(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("beads", self.particle_count().to_string()),
+            ("step_s", self.step_s().to_string()),
+            ("body_forces", self.body_forces().join(" ")),
+        ]
+    }
+
+    fn period_s(&self) -> f64 {
+        self.step_s()
+    }
+
+    fn periods(&self) -> u64 {
+        self.step_count()
+    }
+
+    fn apply_checked(&mut self, kind: SetpointKind, value: f64) {
+        let applied = match kind {
+            SetpointKind::Speed => self.set_speed(value),
+            SetpointKind::Load => self.set_load(value),
+        };
+        applied.expect("a checked setpoint is in range");
+    }
+
+    fn step(&mut self) -> Option<DaqSample> {
+        Twin::step(self)
+    }
+
+    fn advance_to(&mut self, time_s: f64) -> Vec<DaqSample> {
+        let target = (time_s / self.step_s()).round() as u64;
+        self.advance(target.saturating_sub(self.step_count()))
+    }
+
+    fn within(&mut self, body: &mut (dyn FnMut(&mut dyn Engine) + Send)) {
+        let pool = self.thread_pool();
+        pool.install(|| body(self));
+    }
+
+    fn warnings(&self) -> Vec<StabilityWarning> {
+        Twin::warnings(self)
+    }
+
+    fn cost(&self) -> Cost {
+        let steps = self.times.steps as f64;
+        Cost {
+            sim_time_s: steps * self.step_s(),
+            wall_time_s: self.wall_time_s,
+            particle_steps: Some(steps * self.particle_count() as f64),
+        }
+    }
+
+    fn summary(&self) -> Summary {
+        Summary::Particles(Box::new(Twin::summary(self)))
+    }
+
+    fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            tier: Twin::TIER.to_string(),
+            scene: self.scene.name.clone(),
+            time_s: self.time_s(),
+            payload: Payload::Particles(Box::new(self.state())),
+        }
+    }
+
+    fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TwinError> {
+        let restored = Twin::from_checkpoint(&self.scene, checkpoint)?;
+        let pool = Arc::clone(&self.pool);
+        *self = restored;
+        self.pool = pool;
+        Ok(())
+    }
+
+    fn reset(&mut self) -> Result<(), TwinError> {
+        let origin = self
+            .origin
+            .clone()
+            .expect("a twin keeps the state it was built with");
+        self.replace_with(&origin)
+    }
+}
