@@ -25,9 +25,30 @@ pub enum BridgeError {
     /// `sheartwin hil`: the twin did not follow the trace within its tolerance.
     #[error("{0}")]
     Verdict(String),
-    /// The ROS 2 side of `sheartwin run` failed.
-    #[error("ROS 2: {0}")]
-    Ros(String),
+    /// A ROS 2 (DDS) call failed: what was being done, and why.
+    #[error("ROS 2: {what}: {reason}")]
+    Ros { what: String, reason: String },
+    /// A ROS 2 peer (the twin node, a service) did not answer in time.
+    #[error("ROS 2: {what}: no answer within {limit_s} s")]
+    NoAnswer { what: String, limit_s: u64 },
+    /// A ROS 2 service answered, refusing.
+    #[error("ROS 2: {service} refused: {message}")]
+    ServiceRefused { service: String, message: String },
+    /// A thread, runtime or signal handler could not be set up.
+    #[error("{what}: {source}")]
+    Thread {
+        what: &'static str,
+        source: std::io::Error,
+    },
+    /// A thread of the node ended without handing back its result.
+    #[error("the {0} thread did not finish its work")]
+    ThreadEnded(&'static str),
+    /// A lock whose holder died: what it guarded.
+    #[error("the {0} lock was left poisoned by a failed thread")]
+    LockPoisoned(&'static str),
+    /// `sheartwin hil`: the twin node process could not start or did not end well.
+    #[error("the twin node: {0}")]
+    Node(String),
 }
 
 impl BridgeError {
@@ -43,10 +64,16 @@ impl BridgeError {
         match self {
             BridgeError::Twin(_) | BridgeError::Usage(_) | BridgeError::File { .. } => 2,
             BridgeError::Io { .. } => 2,
-            BridgeError::Ros(_)
-            | BridgeError::Msgs(_)
+            BridgeError::Msgs(_)
             | BridgeError::McapWrite { .. }
-            | BridgeError::Verdict(_) => 1,
+            | BridgeError::Verdict(_)
+            | BridgeError::Ros { .. }
+            | BridgeError::NoAnswer { .. }
+            | BridgeError::ServiceRefused { .. }
+            | BridgeError::Thread { .. }
+            | BridgeError::ThreadEnded(_)
+            | BridgeError::LockPoisoned(_)
+            | BridgeError::Node(_) => 1,
         }
     }
 }

@@ -1,22 +1,10 @@
-//! `sheartwin`: the command line of the shear-cell digital twin.
+//! `sheartwin`: the command line of the shear-cell digital twin, a thin front end on the
+//! `bridge` library: it parses arguments, calls the library and prints what it returns.
 
-mod continuum_cmd;
-mod error;
-mod export_cmd;
-mod figures;
-mod hil;
-mod import_cmd;
-mod mcap_log;
-mod node;
-mod record_cmd;
-mod recover_cmd;
-mod replay_cmd;
-mod scene_file;
-mod simulate;
+mod cli;
 
-use clap::{Parser, Subcommand};
-
-pub use error::BridgeError;
+use bridge::{export, hil, import, mcap_log, node, record, replay, BridgeError};
+use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -32,46 +20,140 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the particle simulation offline (no ROS) and print / write its channels.
-    Simulate(simulate::SimulateArgs),
+    Simulate(cli::simulate::SimulateArgs),
     /// Solve the kinetic-theory continuum model of the cell.
-    Continuum(continuum_cmd::ContinuumArgs),
+    Continuum(cli::continuum::ContinuumArgs),
     /// Draw continuum profiles for several speeds (and particle profiles) as a PNG.
-    ContinuumFigure(figures::FigureArgs),
+    ContinuumFigure(cli::figure::FigureArgs),
     /// Run the twin as a ROS 2 node: channels, setpoints, /clock, services, diagnostics.
     Run(node::RunArgs),
     /// Run the twin offline (no ROS) and log its channels to MCAP, as `run` logs them.
-    Record(record_cmd::RecordArgs),
+    Record(record::RecordArgs),
     /// Rewrite an MCAP log cut short (a killed run) into a complete file.
-    Recover(recover_cmd::RecoverArgs),
+    Recover(RecoverArgs),
     /// Export an MCAP log as CSV (one file per channel, or one wide table).
-    Export(export_cmd::ExportArgs),
+    Export(export::ExportArgs),
     /// Import a lab's DAQ export (CSV) as an MCAP trace in the node's channel table.
-    Import(import_cmd::ImportArgs),
+    Import(import::ImportArgs),
     /// Drive a twin over ROS 2 with a recorded trace's inputs and judge its outputs against
     /// the trace's measurements (exit 0 pass, 1 fail, 2 bad input).
     Hil(hil::HilArgs),
     /// Publish an MCAP log on ROS 2 again, paced by its log time, with /clock (like `ros2 bag play --clock`).
-    Replay(replay_cmd::ReplayArgs),
+    Replay(replay::ReplayArgs),
+}
+
+#[derive(Args, Debug)]
+struct RecoverArgs {
+    /// The damaged log.
+    file: std::path::PathBuf,
+    /// Where to write the complete file (default: FILE with `.recovered.mcap`).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        Some(Command::Simulate(args)) => simulate::run(args),
-        Some(Command::Continuum(args)) => continuum_cmd::run(args),
-        Some(Command::Run(args)) => node::run(args),
-        Some(Command::ContinuumFigure(args)) => figures::run(args),
-        Some(Command::Record(args)) => record_cmd::run(args),
-        Some(Command::Recover(args)) => recover_cmd::run(args),
-        Some(Command::Export(args)) => export_cmd::run(args),
-        Some(Command::Import(args)) => import_cmd::run(args),
-        Some(Command::Hil(args)) => hil::run(args),
-        Some(Command::Replay(args)) => replay_cmd::run(args),
+        Some(Command::Simulate(args)) => cli::simulate::run(args),
+        Some(Command::Continuum(args)) => cli::continuum::run(args),
+        Some(Command::ContinuumFigure(args)) => cli::figure::run(args),
+        Some(Command::Run(args)) => run(args),
+        Some(Command::Record(args)) => record::run(&args).map(|r| {
+            eprintln!(
+                "sheartwin: {} samples, {} messages in {}",
+                r.samples.len(),
+                r.messages,
+                args.mcap.display()
+            )
+        }),
+        Some(Command::Recover(args)) => recover(args),
+        Some(Command::Export(args)) => export::run(&args).map(|written| {
+            for p in written {
+                eprintln!("sheartwin: wrote {}", p.display());
+            }
+        }),
+        Some(Command::Import(args)) => import::run(&args).map(|r| {
+            for w in &r.warnings {
+                eprintln!("sheartwin: warning: {}: {w}", args.csv.display());
+            }
+            eprintln!(
+                "sheartwin: {} rows, {} messages in {}",
+                r.rows,
+                r.messages,
+                args.out.display()
+            )
+        }),
+        Some(Command::Hil(args)) => hil_run(args),
+        Some(Command::Replay(args)) => replay_run(args),
         // The main job: the ROS 2 node on the default scene.
-        None => node::run(node::RunArgs::main_job()),
+        None => run(node::RunArgs::main_job()),
     };
     if let Err(e) = result {
         eprintln!("sheartwin: error: {e}");
         std::process::exit(e.exit_code());
     }
+}
+
+fn run(args: node::RunArgs) -> Result<(), BridgeError> {
+    let end = node::run(args)?;
+    let rate = end
+        .particle_steps_per_s
+        .map_or(String::new(), |r| format!(", {r:.0} particle-steps/s"));
+    eprintln!(
+        "sheartwin: stopped at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures{rate}",
+        end.time_s, end.wall_s, end.published_samples, end.publish_failures
+    );
+    Ok(())
+}
+
+fn recover(args: RecoverArgs) -> Result<(), BridgeError> {
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.file.with_extension("recovered.mcap"));
+    let r = mcap_log::recover(&args.file, &out)?;
+    eprintln!(
+        "sheartwin: recovered {} messages into {}{}",
+        r.messages,
+        out.display(),
+        if r.cut_short {
+            " (the input's last, unfinished chunk is lost)"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
+
+fn hil_run(args: hil::HilArgs) -> Result<(), BridgeError> {
+    let report = hil::run(&args, &mut |line| eprintln!("{line}"))?;
+    for line in report.summary_lines() {
+        eprintln!("{line}");
+    }
+    match report.verdict_error() {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+fn replay_run(args: replay::ReplayArgs) -> Result<(), BridgeError> {
+    let r = replay::run(&args)?;
+    match r.played {
+        None => eprintln!("sheartwin: replay stopped by Ctrl-C before the first message"),
+        Some(p) => eprintln!(
+            "sheartwin: replayed {} messages ({} publish failures) from {} in {:.3} s wall, {} pass{}{}: log span {:.3} s at rate {}, behind schedule at most {:.3} ms (mean {:.3} ms)",
+            p.published,
+            p.failures,
+            args.file.display(),
+            p.wall_s,
+            p.passes,
+            if p.passes == 1 { "" } else { "es" },
+            if p.interrupted { ", stopped by Ctrl-C" } else { "" },
+            r.span_s,
+            args.rate,
+            p.max_lag_s * 1e3,
+            p.mean_lag_s * 1e3
+        ),
+    }
+    Ok(())
 }

@@ -1,13 +1,42 @@
 //! Loading a scene: a file (or the default paper scene) plus `--set` overrides; and the
-//! engine of a scene, from a checkpoint when one is given.
+//! engine of a scene, from a checkpoint when one is given. [`SceneArgs`] is the one set of
+//! command-line flags for it, flattened into every command that runs an engine.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use clap::Args;
 use twin::engine::{self, CheckpointFile};
 use twin::scene::Override;
 use twin::{Checkpoint, Engine, Scene};
 
 use crate::BridgeError;
+
+/// `--scene`, `--set` and `--load-state`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct SceneArgs {
+    /// Scene file (TOML); the built-in paper scene when omitted.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Override a scene field by its dotted path, e.g. --set drive.speed_m_s=2.8
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Start from a checkpoint (`sheartwin simulate --save-state`) instead of a new bed: sim
+    /// time goes on from the checkpoint's (and the node's `reset` returns to it).
+    #[arg(long, value_name = "FILE.json")]
+    pub load_state: Option<PathBuf>,
+}
+
+impl SceneArgs {
+    /// The scene: `--scene` (or the default) with the `--set` overrides.
+    pub fn scene(&self) -> Result<Scene, BridgeError> {
+        load_scene(self.scene.as_deref(), &self.sets)
+    }
+
+    /// The engine of `scene`, from `--load-state` when given.
+    pub fn engine(&self, scene: &Scene) -> Result<Box<dyn Engine>, BridgeError> {
+        new_engine(scene, self.load_state.as_deref())
+    }
+}
 
 /// Reads `path` (or the built-in default when `None`) and applies the overrides.
 pub fn load_scene(path: Option<&Path>, sets: &[String]) -> Result<Scene, BridgeError> {

@@ -54,10 +54,6 @@ impl Time {
     pub fn as_s(&self) -> f64 {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
-
-    pub fn is_zero(&self) -> bool {
-        self.sec == 0 && self.nanosec == 0
-    }
 }
 
 /// `std_msgs/msg/Header`.

@@ -222,8 +222,9 @@ def _():
     _, summary, meta, msgs = read_mcap(golden)
     assert meta["sheartwin"]["version"] == "reproducible"
     assert all(lt == pt for _, _, lt, pt, _ in msgs)
-    # The golden run is the first 5 ms of the same scene: the same values.
-    assert compare_with_samples(msgs, SAMPLES, mean_radius(meta), exact=False) == len(msgs)
+    # The golden file is made from fixed samples: exactly their values.
+    fixed = json.loads((ROOT / "bridge" / "tests" / "data" / "small.samples.json").read_text())
+    assert compare_with_samples(msgs, fixed, mean_radius(meta)) == len(msgs) == 12 * len(fixed)
     conns, rmsgs = read_rosbags(golden)
     assert len(rmsgs) == len(msgs) == summary.statistics.message_count
 

@@ -22,7 +22,7 @@ use msgs::channels::DEFAULT_NAMESPACE;
 use serde::Serialize;
 use twin::{Scene, SetpointKind};
 
-use crate::scene_file::{load_scene, new_engine, parse_overrides};
+use crate::scene_file::{load_scene, new_engine, parse_overrides, SceneArgs};
 use crate::BridgeError;
 use compare::Comparison;
 use spec::Tolerance;
@@ -33,13 +33,12 @@ pub struct HilArgs {
     /// The trace: an imported recording (`sheartwin import`) or a run log of the twin.
     #[arg(long, value_name = "FILE.mcap")]
     pub trace: PathBuf,
-    /// Scene file. Wins over the scene the trace names, so that any tier of the twin can be
+    /// `--scene` wins over the scene the trace names, so that any tier of the twin can be
     /// held against any trace; without it, the trace's scene, else the default.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
-    /// Override a scene field by its dotted path, e.g. --set seed=7
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
+    /// `--load-state`: a prepared (pre-sheared) bed; conditioning then runs from the
+    /// checkpoint's time.
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Tolerance spec (default: NAME.tolerance.toml beside the trace; without one, every
     /// channel within three combined standard errors).
     #[arg(long, value_name = "FILE.toml")]
@@ -61,10 +60,6 @@ pub struct HilArgs {
     /// ROS 2 namespace of the twin node.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
-    /// Start the twin from a checkpoint (`sheartwin simulate --save-state`) instead of a new
-    /// bed: a prepared (pre-sheared) bed; conditioning then runs from the checkpoint's time.
-    #[arg(long, value_name = "FILE.json")]
-    pub load_state: Option<PathBuf>,
     /// Judge the run log of an earlier `hil` run (its `--mcap`) instead of running the twin:
     /// a new tolerance spec on a long run, at no cost. Give the same `--condition-s` (and
     /// `--load-state`).
@@ -90,8 +85,9 @@ struct TwinRun {
     samples_received: BTreeMap<&'static str, usize>,
 }
 
+/// The judgement of a run, as `--report` writes it.
 #[derive(Debug, Serialize)]
-struct Report<'a> {
+pub struct Report {
     trace: String,
     trace_kind: &'static str,
     scene: String,
@@ -108,20 +104,21 @@ struct Report<'a> {
     twin: TwinRun,
     inputs: Vec<InputRow>,
     #[serde(flatten)]
-    comparison: &'a Comparison,
+    comparison: Comparison,
 }
 
 /// The scene the twin runs, and where it came from.
 fn resolve_scene(args: &HilArgs, trace: &Trace) -> Result<(Scene, String), BridgeError> {
-    if let Some(p) = &args.scene {
+    let sets = &args.scene.sets;
+    if let Some(p) = &args.scene.scene {
         return Ok((
-            load_scene(Some(p), &args.sets)?,
+            load_scene(Some(p), sets)?,
             format!("--scene {}", p.display()),
         ));
     }
     match &trace.scene {
         TraceScene::Resolved(scene) => Ok((
-            scene.with_overrides(&parse_overrides(&args.sets)?)?,
+            scene.with_overrides(&parse_overrides(sets)?)?,
             "the run log's resolved scene".into(),
         )),
         TraceScene::File(p) => {
@@ -142,14 +139,11 @@ fn resolve_scene(args: &HilArgs, trace: &Trace) -> Result<(Scene, String), Bridg
                     ),
                 })?;
             Ok((
-                load_scene(Some(&found), &args.sets)?,
+                load_scene(Some(&found), sets)?,
                 format!("the trace's metadata: {}", p.display()),
             ))
         }
-        TraceScene::Unnamed => Ok((
-            load_scene(None, &args.sets)?,
-            "the default (paper) scene".into(),
-        )),
+        TraceScene::Unnamed => Ok((load_scene(None, sets)?, "the default (paper) scene".into())),
     }
 }
 
@@ -244,7 +238,7 @@ fn run_twin(
             })
             .collect(),
         mcap: args.mcap.clone(),
-        load_state: args.load_state.clone(),
+        load_state: args.scene.load_state.clone(),
     };
     let record = rig::drive(&plan);
     let _ = std::fs::remove_file(&scene_file);
@@ -259,7 +253,10 @@ fn run_twin(
     Ok((record.series, record.wall_s))
 }
 
-pub fn run(args: HilArgs) -> Result<(), BridgeError> {
+/// Runs the twin under the trace's inputs (or reads an earlier run, `--compare-log`) and
+/// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
+/// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
+pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
     let trace = Trace::read(&args.trace)?;
     let tolerance = match &args.tolerance {
         Some(p) => Tolerance::read(p)?,
@@ -286,7 +283,7 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
                 "--compare-log: not a run log of the twin (no `sheartwin` metadata)".into(),
             ))
         }
-        None => resolve_scene(&args, &trace)?,
+        None => resolve_scene(args, &trace)?,
     };
     let conditioning_s = args.condition_s.or(trace.conditioning_s).unwrap_or(0.0);
     if !(conditioning_s.is_finite() && (0.0..=100.0).contains(&conditioning_s)) {
@@ -295,13 +292,13 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
         )));
     }
     // A checkpoint is checked against the scene here, before any DDS starts.
-    let start_time_s = match &args.load_state {
+    let start_time_s = match &args.scene.load_state {
         Some(p) => new_engine(&scene, Some(p))?.time_s(),
         None => 0.0,
     };
     let inputs = setpoint_plan(&trace, start_time_s, conditioning_s);
     let duration_s = conditioning_s + (trace.end_s - trace.start_s);
-    eprintln!(
+    note(&format!(
         "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
         args.trace.display(),
         if trace.is_run_log { "a run log" } else { "imported" },
@@ -309,11 +306,11 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
         trace.end_s - trace.start_s,
         scene.name,
         tolerance.source
-    );
+    ));
     let (twin, wall_s) = match earlier {
         Some(t) => (t.series, None),
         None => {
-            let (series, wall_s) = run_twin(&args, &scene, &inputs, duration_s)?;
+            let (series, wall_s) = run_twin(args, &scene, &inputs, duration_s)?;
             (series, Some(wall_s))
         }
     };
@@ -345,14 +342,18 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
             .as_ref()
             .or(args.mcap.as_ref())
             .map(|p| p.display().to_string()),
-        start_state: args.load_state.as_ref().map(|p| p.display().to_string()),
+        start_state: args
+            .scene
+            .load_state
+            .as_ref()
+            .map(|p| p.display().to_string()),
         start_time_s,
         conditioning_s,
         trace_start_s: trace.start_s,
         trace_end_s: trace.end_s,
         twin: run,
         inputs,
-        comparison: &comparison,
+        comparison,
     };
     if let Some(p) = &args.report {
         let text = serde_json::to_string_pretty(&report)
@@ -364,72 +365,85 @@ pub fn run(args: HilArgs) -> Result<(), BridgeError> {
             "{} vs twin (scene {}): {}",
             args.trace.file_name().unwrap_or_default().to_string_lossy(),
             scene.name,
-            comparison.verdict
+            report.comparison.verdict
         );
-        plot::draw(p, &title, &trace, &twin, &comparison)?;
+        plot::draw(p, &title, &trace, &twin, &report.comparison)?;
     }
-    print_summary(&report);
-    if comparison.verdict == "pass" {
-        Ok(())
-    } else {
+    Ok(report)
+}
+
+impl Report {
+    /// The failed verdict as an error (exit status 1), or `None` when the run passed.
+    pub fn verdict_error(&self) -> Option<BridgeError> {
+        let comparison = &self.comparison;
+        if comparison.verdict == "pass" {
+            return None;
+        }
         let failed: Vec<String> = comparison
             .channels
             .iter()
             .filter(|(_, v)| v.verdict == "fail")
             .map(|(k, v)| format!("{k} (segments {:?})", v.failed_segments))
             .collect();
-        Err(BridgeError::Verdict(if failed.is_empty() {
+        Some(BridgeError::Verdict(if failed.is_empty() {
             "hil: FAIL: no channel could be judged".into()
         } else {
             format!("hil: FAIL: {}", failed.join(", "))
         }))
     }
-}
 
-fn print_summary(r: &Report) {
-    for (key, v) in &r.comparison.channels {
-        let worst = match (v.max_abs_error, v.max_relative_error) {
-            (Some(a), Some(rel)) => {
-                format!("max |error| {a:.3e} {} ({:.1} %)", v.unit, 100.0 * rel)
-            }
-            (Some(a), None) => format!("max |error| {a:.3e} {}", v.unit),
-            _ => "no data".into(),
+    /// Channel by channel, samples lost, the verdict and the speed: the lines `hil` prints.
+    pub fn summary_lines(&self) -> Vec<String> {
+        let r = self;
+        let mut lines = Vec::new();
+        for (key, v) in &r.comparison.channels {
+            let worst = match (v.max_abs_error, v.max_relative_error) {
+                (Some(a), Some(rel)) => {
+                    format!("max |error| {a:.3e} {} ({:.1} %)", v.unit, 100.0 * rel)
+                }
+                (Some(a), None) => format!("max |error| {a:.3e} {}", v.unit),
+                _ => "no data".into(),
+            };
+            let exact = if v.exact { ", exact" } else { "" };
+            let failed = if v.failed_segments.is_empty() {
+                String::new()
+            } else {
+                format!(", failed in segments {:?}", v.failed_segments)
+            };
+            lines.push(format!(
+                "  {key:<24} {:<10} {worst}{exact}{failed}",
+                v.verdict
+            ));
+        }
+        let missing: Vec<String> = r
+            .twin
+            .samples_received
+            .iter()
+            .filter(|(_, n)| (**n as u64) < r.twin.samples_expected)
+            .map(|(k, n)| format!("{k} {n}/{}", r.twin.samples_expected))
+            .collect();
+        if !missing.is_empty() {
+            lines.push(format!(
+                "sheartwin hil: warning: samples lost over ROS 2: {}",
+                missing.join(", ")
+            ));
+        }
+        let speed = match (r.twin.real_time_factor, r.twin.wall_s) {
+            (Some(f), Some(w)) => format!(
+                "real-time factor {f:.3e} ({:.3} s sim in {w:.1} s wall)",
+                r.twin.sim_s
+            ),
+            _ => "an earlier run judged (no real-time factor)".into(),
         };
-        let exact = if v.exact { ", exact" } else { "" };
-        let failed = if v.failed_segments.is_empty() {
-            String::new()
-        } else {
-            format!(", failed in segments {:?}", v.failed_segments)
-        };
-        eprintln!("  {key:<24} {:<10} {worst}{exact}{failed}", v.verdict);
+        lines.push(format!(
+            "sheartwin hil: verdict {}; twin followed every input: {}; {speed}",
+            r.comparison.verdict.to_uppercase(),
+            if r.comparison.followed_inputs {
+                "yes"
+            } else {
+                "NO"
+            },
+        ));
+        lines
     }
-    let missing: Vec<String> = r
-        .twin
-        .samples_received
-        .iter()
-        .filter(|(_, n)| (**n as u64) < r.twin.samples_expected)
-        .map(|(k, n)| format!("{k} {n}/{}", r.twin.samples_expected))
-        .collect();
-    if !missing.is_empty() {
-        eprintln!(
-            "sheartwin hil: warning: samples lost over ROS 2: {}",
-            missing.join(", ")
-        );
-    }
-    let speed = match (r.twin.real_time_factor, r.twin.wall_s) {
-        (Some(f), Some(w)) => format!(
-            "real-time factor {f:.3e} ({:.3} s sim in {w:.1} s wall)",
-            r.twin.sim_s
-        ),
-        _ => "an earlier run judged (no real-time factor)".into(),
-    };
-    eprintln!(
-        "sheartwin hil: verdict {}; twin followed every input: {}; {speed}",
-        r.comparison.verdict.to_uppercase(),
-        if r.comparison.followed_inputs {
-            "yes"
-        } else {
-            "NO"
-        },
-    );
 }

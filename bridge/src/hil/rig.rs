@@ -6,26 +6,23 @@
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
 use std::path::PathBuf;
-use std::pin::pin;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use msgs::channels::ChannelId;
-use msgs::types::{
-    DiagnosticArray, FluidPressure, Range, Time, TriggerRequest, TriggerResponse, TwistStamped,
-    WrenchStamped,
-};
-use msgs::RosMessage;
-use ros2_client::qos::{History, QosProfile, WhenFull};
-use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName, Subscription};
-use twin::SetpointKind;
+use msgs::channels::{ChannelId, CHANNELS};
+use msgs::types::{DiagnosticArray, Time, TriggerRequest, TriggerResponse};
+use msgs::AnyMessage;
+use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName};
+use twin::{Setpoint, SetpointKind};
 
-use super::trace::{quantities, Decoded, Quantity, Series};
-use crate::node::ros::{context, environment, publisher, ros_err, runtime, subscription};
-use crate::node::wire::{load_setpoint, speed_setpoint};
-use crate::BridgeError;
+use super::trace::{is_compared, quantities, Quantity, Series};
+use crate::ros::{
+    context, environment, publish, publisher, ros_err, runtime, service_qos, subscription,
+    AnySubscription,
+};
+use crate::{wire, BridgeError};
 
 /// What the controller does.
 #[derive(Debug, Clone)]
@@ -78,7 +75,10 @@ async fn within<T>(
 ) -> Result<T, BridgeError> {
     tokio::time::timeout(limit, f)
         .await
-        .map_err(|_| BridgeError::Ros(format!("{what}: no answer within {} s", limit.as_secs())))
+        .map_err(|_| BridgeError::NoAnswer {
+            what: what.to_string(),
+            limit_s: limit.as_secs(),
+        })
 }
 
 fn received_setpoints(d: &DiagnosticArray) -> Option<u64> {
@@ -91,17 +91,12 @@ fn received_setpoints(d: &DiagnosticArray) -> Option<u64> {
 
 type Sink = Arc<Mutex<BTreeMap<Quantity, Series>>>;
 
-async fn record<M: RosMessage + 'static>(
-    sub: &Subscription<M>,
-    id: ChannelId,
-    wrap: fn(M) -> Decoded,
-    sink: &Sink,
-) {
-    let mut stream = pin!(sub.async_stream());
+async fn record(sub: &dyn AnySubscription, id: ChannelId, sink: &Sink) {
+    let mut stream = sub.messages();
     while let Some(r) = stream.next().await {
-        if let Ok((m, _)) = r {
+        if let Ok(m) = r {
             if let Ok(mut s) = sink.lock() {
-                for (q, t, v) in quantities(id, wrap(m)) {
+                for (q, t, v) in quantities(id, &m) {
                     s.entry(q).or_default().push(t, v);
                 }
             }
@@ -120,39 +115,35 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
             .new_node(name, NodeOptions::new())
             .map_err(|e| ros_err("node", e))?;
         let ns = plan.namespace.as_str();
-        let speed_out = publisher::<TwistStamped>(&mut node, ns, ChannelId::SpeedSetpoint)?;
-        let load_out = publisher::<FluidPressure>(&mut node, ns, ChannelId::LoadSetpoint)?;
-        let trough = subscription::<TwistStamped>(&mut node, ns, ChannelId::TroughVelocity)?;
-        let film = subscription::<Range>(&mut node, ns, ChannelId::FilmThickness)?;
-        let load_cell = subscription::<WrenchStamped>(&mut node, ns, ChannelId::LidLoadCell)?;
-        let stresses = [
-            ChannelId::LidNormalStress,
-            ChannelId::LidShearStress,
-            ChannelId::BottomNormalStress,
-            ChannelId::BottomShearStress,
-        ]
-        .map(|id| subscription::<FluidPressure>(&mut node, ns, id).map(|s| (id, s)));
-        let [a, b, c, d] = stresses;
-        let stresses = [a?, b?, c?, d?];
-        let diagnostics = subscription::<DiagnosticArray>(&mut node, ns, ChannelId::Diagnostics)?;
+        let setpoints_out = SetpointKind::ALL
+            .into_iter()
+            .map(|kind| {
+                let id = wire::setpoint_channel(kind);
+                Ok((id, publisher(&mut node, ns, id)?))
+            })
+            .collect::<Result<Vec<_>, BridgeError>>()?;
+        // Every compared channel of the table, recorded as it comes.
+        let compared = CHANNELS
+            .iter()
+            .filter(|c| is_compared(c.id))
+            .map(|c| Ok((c.id, subscription(&mut node, ns, c.id)?)))
+            .collect::<Result<Vec<_>, BridgeError>>()?;
+        let diagnostics = subscription(&mut node, ns, ChannelId::Diagnostics)?;
         let resume_name = format!("{}/resume", ns.trim_end_matches('/'));
-        let qos = QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::Fail)
-            .history(History::KeepLast { depth: 10 });
         let resume = node
             .create_client::<TriggerRequest, TriggerResponse>(
                 ServiceMapping::Enhanced,
                 &Name::parse(&resume_name).map_err(|e| ros_err(&resume_name, e))?,
                 &ServiceTypeName::new("std_srvs", "Trigger"),
-                qos.clone(),
-                qos,
+                service_qos(),
+                service_qos(),
             )
             .map_err(|e| ros_err(&resume_name, e))?;
         let spinner = node.spinner().map_err(|e| ros_err("spinner", e))?;
         tokio::spawn(spinner.spin());
 
         let exe = std::env::current_exe()
-            .map_err(|e| BridgeError::Ros(format!("own executable: {e}")))?;
+            .map_err(|e| BridgeError::Node(format!("the own executable to start: {e}")))?;
         let mut command = Command::new(exe);
         command
             .arg("run")
@@ -178,23 +169,22 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
                     .map_err(std::io::Error::from)
             });
         }
-        let mut child =
-            NodeProcess(Some(command.spawn().map_err(|e| {
-                BridgeError::Ros(format!("starting the twin node: {e}"))
-            })?));
+        let mut child = NodeProcess(Some(
+            command
+                .spawn()
+                .map_err(|e| BridgeError::Node(format!("not started: {e}")))?,
+        ));
 
         let matched = async {
-            let [s0, s1, s2, s3] = &stresses;
             futures::join!(
-                speed_out.wait_for_subscription(&node),
-                load_out.wait_for_subscription(&node),
-                trough.wait_for_publisher(&node),
-                film.wait_for_publisher(&node),
-                load_cell.wait_for_publisher(&node),
-                s0.1.wait_for_publisher(&node),
-                s1.1.wait_for_publisher(&node),
-                s2.1.wait_for_publisher(&node),
-                s3.1.wait_for_publisher(&node),
+                futures::future::join_all(
+                    setpoints_out
+                        .iter()
+                        .map(|(_, p)| p.wait_for_subscription(&node))
+                ),
+                futures::future::join_all(
+                    compared.iter().map(|(_, s)| s.wait_for_publisher(&node))
+                ),
                 diagnostics.wait_for_publisher(&node),
                 resume.wait_for_service(&node),
             );
@@ -210,28 +200,29 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         .await?;
 
         for &(kind, value, at_s) in &plan.setpoints {
-            let sent = match kind {
-                SetpointKind::Speed => speed_out
-                    .publish(speed_setpoint(Time::from_s(at_s), value))
-                    .is_ok(),
-                SetpointKind::Load => load_out
-                    .publish(load_setpoint(Time::from_s(at_s), value))
-                    .is_ok(),
-            };
+            let (id, m) = wire::setpoint_message(&Setpoint {
+                kind,
+                value,
+                stamp_ns: Time::from_s(at_s).as_ns(),
+            });
+            let sent = setpoints_out
+                .iter()
+                .find(|(c, _)| *c == id)
+                .is_some_and(|(_, p)| publish(p, id, m));
             if !sent {
-                return Err(BridgeError::Ros(format!(
-                    "{} setpoint {value} not sent",
-                    kind.name()
-                )));
+                return Err(BridgeError::Ros {
+                    what: format!("{} setpoint {value}", kind.name()),
+                    reason: "not sent (the DDS writer refused it)".into(),
+                });
             }
         }
         // Resume only once the node has every setpoint: a stamp is exact only if it arrives
         // before its step.
         let expected = plan.setpoints.len() as u64;
         let handshake = async {
-            let mut stream = pin!(diagnostics.async_stream());
+            let mut stream = diagnostics.messages();
             while let Some(r) = stream.next().await {
-                if let Ok((d, _)) = r {
+                if let Ok(AnyMessage::DiagnosticArray(d)) = r {
                     if received_setpoints(&d).is_some_and(|n| n >= expected) {
                         return;
                     }
@@ -252,26 +243,19 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         .await?
         .map_err(|e| ros_err("resume", e))?;
         if !reply.success {
-            return Err(BridgeError::Ros(format!(
-                "resume refused: {}",
-                reply.message
-            )));
+            return Err(BridgeError::ServiceRefused {
+                service: resume_name,
+                message: reply.message,
+            });
         }
         let resumed = Instant::now();
 
         let sink: Sink = Arc::default();
-        let listen = async {
-            let [s0, s1, s2, s3] = &stresses;
-            futures::join!(
-                record(&trough, ChannelId::TroughVelocity, Decoded::Twist, &sink),
-                record(&film, ChannelId::FilmThickness, Decoded::Range, &sink),
-                record(&load_cell, ChannelId::LidLoadCell, Decoded::Wrench, &sink),
-                record(&s0.1, s0.0, Decoded::Pressure, &sink),
-                record(&s1.1, s1.0, Decoded::Pressure, &sink),
-                record(&s2.1, s2.0, Decoded::Pressure, &sink),
-                record(&s3.1, s3.0, Decoded::Pressure, &sink),
-            )
-        };
+        let listen = futures::future::join_all(
+            compared
+                .iter()
+                .map(|(id, s)| record(s.as_ref(), *id, &sink)),
+        );
         let mut process = child.0.take().expect("the node was started");
         let ended = async {
             let status = tokio::task::spawn_blocking(move || process.wait()).await;
@@ -285,17 +269,13 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         };
         match status {
             Ok(Ok(s)) if s.success() => {}
-            Ok(Ok(s)) => return Err(BridgeError::Ros(format!("the twin node failed: {s}"))),
-            other => {
-                return Err(BridgeError::Ros(format!(
-                    "waiting for the twin node: {other:?}"
-                )))
-            }
+            Ok(Ok(s)) => return Err(BridgeError::Node(format!("failed: {s}"))),
+            other => return Err(BridgeError::Node(format!("lost while waiting: {other:?}"))),
         }
         let series = std::mem::take(
             &mut *sink
                 .lock()
-                .map_err(|_| BridgeError::Ros("recording lock poisoned".into()))?,
+                .map_err(|_| BridgeError::LockPoisoned("recording"))?,
         );
         Ok::<_, BridgeError>(RigRecord { series, wall_s })
     })?;

@@ -6,8 +6,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use msgs::channels::{ChannelId, CHANNELS};
-use msgs::types::{FluidPressure, Range, TwistStamped, WrenchStamped};
+use msgs::channels::{channel, ChannelId, CHANNELS};
+use msgs::types::{FluidPressure, TwistStamped};
+use msgs::AnyMessage;
 use twin::{setpoint, Scene, SetpointKind};
 
 use crate::mcap_log::read::{self, bad, decode};
@@ -150,27 +151,28 @@ fn channel_of(topic: &str) -> Option<ChannelId> {
         .map(|c| c.id)
 }
 
-/// The values of the compared quantities in one message, with its header stamp.
-pub fn quantities(id: ChannelId, d: Decoded) -> Vec<(Quantity, f64, f64)> {
-    match d {
-        Decoded::Twist(m) => vec![(
+/// The values of the compared quantities in one message of channel `id`, with its header
+/// stamp (none for a message of another type than the channel's).
+pub fn quantities(id: ChannelId, m: &AnyMessage) -> Vec<(Quantity, f64, f64)> {
+    match m {
+        AnyMessage::TwistStamped(m) => vec![(
             Quantity::TroughSpeed,
             m.header.stamp.as_s(),
             m.twist.linear.x,
         )],
-        Decoded::Range(m) => vec![(
+        AnyMessage::Range(m) => vec![(
             Quantity::FilmThickness,
             m.header.stamp.as_s(),
             f64::from(m.range),
         )],
-        Decoded::Wrench(m) => {
+        AnyMessage::WrenchStamped(m) => {
             let t = m.header.stamp.as_s();
             vec![
                 (Quantity::SupportingLoad, t, m.wrench.force.z),
                 (Quantity::FrictionalTorque, t, m.wrench.torque.z),
             ]
         }
-        Decoded::Pressure(m) => {
+        AnyMessage::FluidPressure(m) => {
             let q = match id {
                 ChannelId::LidNormalStress => Quantity::LidNormalStress,
                 ChannelId::LidShearStress => Quantity::LidShearStress,
@@ -179,34 +181,13 @@ pub fn quantities(id: ChannelId, d: Decoded) -> Vec<(Quantity, f64, f64)> {
             };
             vec![(q, m.header.stamp.as_s(), m.fluid_pressure)]
         }
+        _ => Vec::new(),
     }
-}
-
-/// A decoded message of a compared channel.
-pub enum Decoded {
-    Twist(TwistStamped),
-    Range(Range),
-    Wrench(WrenchStamped),
-    Pressure(FluidPressure),
 }
 
 /// The compared channels.
 pub fn is_compared(id: ChannelId) -> bool {
     Quantity::ALL.iter().any(|q| q.channel() == id)
-}
-
-fn decode_compared(
-    path: &Path,
-    topic: &str,
-    id: ChannelId,
-    data: &[u8],
-) -> Result<Decoded, BridgeError> {
-    Ok(match id {
-        ChannelId::TroughVelocity => Decoded::Twist(decode(path, topic, data)?),
-        ChannelId::FilmThickness => Decoded::Range(decode(path, topic, data)?),
-        ChannelId::LidLoadCell => Decoded::Wrench(decode(path, topic, data)?),
-        _ => Decoded::Pressure(decode(path, topic, data)?),
-    })
 }
 
 fn median_step(times: &[f64]) -> Option<f64> {
@@ -276,8 +257,10 @@ impl Trace {
                     }
                 }
                 id if is_compared(id) => {
-                    let d = decode_compared(path, topic, id, &m.data)?;
-                    for (q, t, v) in quantities(id, d) {
+                    let d = AnyMessage::from_cdr(channel(id).type_name, &m.data).map_err(|e| {
+                        bad(path, format!("a message on {topic} does not decode: {e}"))
+                    })?;
+                    for (q, t, v) in quantities(id, &d) {
                         series.entry(q).or_default().push(t, v);
                     }
                 }

@@ -8,25 +8,32 @@
 //! - zstd chunks closed by size and by wall time, summary with statistics, chunk and message
 //!   indexes, metadata records that make the run reproducible ([`RunInfo`]).
 //!
+//! The writer ([`McapLog`]) works over any `Write + Seek` (a file, a buffer in memory), so its
+//! golden file is made from fixed samples. [`recover`] rewrites a log cut short; [`read`]
+//! reads logs back.
+//!
 //! Time: `log_time` is the twin's sim time in nanoseconds, counted from the Unix epoch (a run
 //! starts at 1970-01-01T00:00:00Z, as a sim-time bag does), kept non-decreasing per channel;
 //! `publish_time` is the wall clock (Unix time) when the message was written.
 
 pub mod read;
+mod recover;
+
+pub use recover::{recover, Recovered};
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Cursor, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
 use msgs::channels::{ChannelId, Durability, Qos, Reliability, CHANNELS};
-use msgs::{schema, RosMessage};
+use msgs::schema;
 use serde::Serialize;
 
-use crate::node::wire::DaqMessages;
+use crate::wire::DaqMessages;
 use crate::BridgeError;
 
 /// The MCAP profile rosbag2 writes.
@@ -60,13 +67,16 @@ pub struct RunInfo {
     pub host: String,
     pub pace: String,
     pub namespace: String,
+    /// The engine's tier and settings ([`twin::Engine::identity`], [`twin::Engine::metadata`]),
+    /// stored as `engine` and `engine.<key>`; see [`RunInfo::with_engine`].
+    pub engine: Option<(String, Vec<(String, String)>)>,
     /// Reproducible mode: version, start time and host pinned and `publish_time` = `log_time`,
     /// so that the same run gives the same bytes (golden files).
     pub reproducible: bool,
 }
 
 impl RunInfo {
-    /// Provenance of a run starting now on this machine.
+    /// Provenance of a run on `scene` starting now on this machine.
     pub fn new(
         scene: &twin::Scene,
         pace: &str,
@@ -89,8 +99,20 @@ impl RunInfo {
             host,
             pace: pace.to_string(),
             namespace: namespace.to_string(),
+            engine: None,
             reproducible,
         })
+    }
+
+    /// The run is `engine`'s: its tier and settings go into the record too.
+    pub fn with_engine(mut self, engine: &dyn twin::Engine) -> RunInfo {
+        let settings = engine
+            .metadata()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        self.engine = Some((engine.identity().tier.to_string(), settings));
+        self
     }
 
     fn metadata(&self) -> BTreeMap<String, String> {
@@ -117,9 +139,17 @@ impl RunInfo {
                 },
             ),
         ];
+        let engine = self.engine.iter().flat_map(|(tier, settings)| {
+            std::iter::once(("engine".to_string(), tier.clone())).chain(
+                settings
+                    .iter()
+                    .map(|(k, v)| (format!("engine.{k}"), v.clone())),
+            )
+        });
         entries
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
+            .chain(engine)
             .collect()
     }
 }
@@ -222,10 +252,12 @@ pub fn qos_yaml(qos: &Qos) -> String {
     )
 }
 
-/// An open log: every channel of the table registered, messages appended as they come.
-pub struct McapLog {
+/// An open log over `W` (a file by default): every channel of the table registered,
+/// messages appended as they come.
+pub struct McapLog<W: Write + Seek = BufWriter<File>> {
+    /// Names the log in errors (its file).
     path: PathBuf,
-    writer: Writer<BufWriter<File>>,
+    writer: Writer<W>,
     /// Per table row: MCAP channel id, next sequence number, last log time.
     channels: Vec<(ChannelId, u16, u32, u64)>,
     chunk_opened: Option<Instant>,
@@ -248,11 +280,20 @@ impl McapLog {
         )
     }
 
+    /// A run log into a buffer in memory (named `name` in errors), as [`McapLog::create`]
+    /// writes a file.
+    pub fn in_memory(name: &Path, info: &RunInfo) -> Result<McapLog<Cursor<Vec<u8>>>, BridgeError> {
+        McapLog::new(
+            Cursor::new(Vec::new()),
+            name,
+            &info.namespace,
+            vec![(RUN_METADATA, info.metadata())],
+            info.reproducible,
+        )
+    }
+
     /// As [`McapLog::create`], for any log in the node's channel table under `namespace`
-    /// (a run, an imported trace): `records` are written as metadata records, followed by
-    /// rosbag2's own. `reproducible` pins the library name to `sheartwin`, sets
-    /// `publish_time` = `log_time` and closes chunks by size only, so the same messages give
-    /// the same bytes.
+    /// (a run, an imported trace): see [`McapLog::new`].
     pub fn create_with(
         path: &Path,
         namespace: &str,
@@ -263,6 +304,22 @@ impl McapLog {
             std::fs::create_dir_all(dir).map_err(|e| BridgeError::io(dir, e))?;
         }
         let file = File::create(path).map_err(|e| BridgeError::io(path, e))?;
+        McapLog::new(BufWriter::new(file), path, namespace, records, reproducible)
+    }
+}
+
+impl<W: Write + Seek> McapLog<W> {
+    /// A log written to `out` (named `path` in errors), every channel of the table under
+    /// `namespace`: `records` are written as metadata records, followed by rosbag2's own.
+    /// `reproducible` pins the library name to `sheartwin`, sets `publish_time` =
+    /// `log_time` and closes chunks by size only, so the same messages give the same bytes.
+    pub fn new(
+        out: W,
+        path: &Path,
+        namespace: &str,
+        records: Vec<(&str, BTreeMap<String, String>)>,
+        reproducible: bool,
+    ) -> Result<McapLog<W>, BridgeError> {
         let library = if reproducible {
             "sheartwin".to_string()
         } else {
@@ -279,7 +336,7 @@ impl McapLog {
             path: path.to_path_buf(),
             reason: e.to_string(),
         };
-        let mut writer = options.create(BufWriter::new(file)).map_err(write_err)?;
+        let mut writer = options.create(out).map_err(write_err)?;
         let mut channels = Vec::with_capacity(CHANNELS.len());
         for c in CHANNELS {
             let text = schema::mcap_schema(c.type_name)?;
@@ -322,7 +379,6 @@ impl McapLog {
             failed: None,
         })
     }
-
     fn write_err(&mut self, e: mcap::McapError) -> BridgeError {
         let reason = self.failed.get_or_insert_with(|| e.to_string()).clone();
         BridgeError::McapWrite {
@@ -377,7 +433,7 @@ impl McapLog {
     }
 
     /// Appends a message, serialised exactly as the node publishes it.
-    pub fn write<M: RosMessage + Serialize>(
+    pub fn write<M: Serialize>(
         &mut self,
         id: ChannelId,
         log_time_ns: u64,
@@ -389,7 +445,7 @@ impl McapLog {
     }
 
     /// An event (a log line, a report), logged at the sim time of the latest DAQ sample.
-    pub fn write_now<M: RosMessage + Serialize>(
+    pub fn write_now<M: Serialize>(
         &mut self,
         id: ChannelId,
         publish_time_ns: u64,
@@ -398,28 +454,14 @@ impl McapLog {
         self.write(id, self.latest_ns, publish_time_ns, message)
     }
 
-    /// Every DAQ-rate channel of one sample, at the sample's sim time.
+    /// Every DAQ-rate channel of one sample, at the sample's sim time, in table order.
     pub fn write_daq(&mut self, m: &DaqMessages, publish_time_ns: u64) -> Result<(), BridgeError> {
-        let t = u64::try_from(m.clock.clock.as_ns()).unwrap_or(0);
+        let t = u64::try_from(m.stamp.as_ns()).unwrap_or(0);
         self.latest_ns = self.latest_ns.max(t);
-        let p = publish_time_ns;
-        self.write(ChannelId::TroughVelocity, t, p, &m.trough_velocity)?;
-        self.write(ChannelId::FilmThickness, t, p, &m.film_thickness)?;
-        self.write(ChannelId::LidLoadCell, t, p, &m.lid_load_cell)?;
-        self.write(ChannelId::BottomNormalStress, t, p, &m.bottom_normal_stress)?;
-        self.write(ChannelId::BottomShearStress, t, p, &m.bottom_shear_stress)?;
-        self.write(ChannelId::LidNormalStress, t, p, &m.lid_normal_stress)?;
-        self.write(ChannelId::LidShearStress, t, p, &m.lid_shear_stress)?;
-        self.write(ChannelId::SectionLidForce, t, p, &m.section_lid_force)?;
-        self.write(ChannelId::SectionBottomForce, t, p, &m.section_bottom_force)?;
-        self.write(ChannelId::SolidFraction, t, p, &m.solid_fraction)?;
-        self.write(
-            ChannelId::GranularTemperature,
-            t,
-            p,
-            &m.granular_temperature,
-        )?;
-        self.write(ChannelId::Clock, t, p, &m.clock)
+        for (id, message) in &m.messages {
+            self.write(*id, t, publish_time_ns, message)?;
+        }
+        Ok(())
     }
 
     /// Closes the open chunk if it is older than [`CHUNK_MAX_AGE`]; call it at least once a
@@ -439,13 +481,19 @@ impl McapLog {
         Ok(())
     }
 
-    /// Writes the last chunk, the summary and the footer; returns the message count.
+    /// Writes the last chunk, the summary and the footer and flushes; returns the message
+    /// count.
     pub fn finish(&mut self) -> Result<u64, BridgeError> {
         self.check()?;
         match self.writer.finish() {
             Ok(summary) => Ok(summary.stats.map_or(0, |s| s.message_count)),
             Err(e) => Err(self.write_err(e)),
         }
+    }
+
+    /// The finished log's writer (`finish` first), e.g. the bytes of an in-memory log.
+    pub fn into_inner(self) -> W {
+        self.writer.into_inner()
     }
 }
 

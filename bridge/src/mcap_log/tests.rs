@@ -1,6 +1,6 @@
-//! The logger on a short deterministic run of the small scene, without ROS: the file read
-//! back with the mcap crate's own reader, a byte-for-byte golden file, recovery of a cut file,
-//! export, and bad input.
+//! The logger without ROS: fixed samples logged into memory and read back with the mcap
+//! crate's own reader, a byte-for-byte golden file, recovery of a cut file, export, and bad
+//! input.
 
 use std::path::{Path, PathBuf};
 
@@ -9,11 +9,14 @@ use msgs::channels::{channel, ChannelId, Durability, Qos, Reliability, CHANNELS}
 use msgs::types::WrenchStamped;
 
 use super::*;
-use crate::node::wire::{daq_messages, WireGeometry};
+use crate::wire::{daq_messages, WireGeometry};
 
 /// `SHEARTWIN_REGENERATE_GOLDEN=1 cargo test -p sheartwin golden` rewrites the golden file.
 const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");
-const GOLDEN_SIM_TIME_S: f64 = 0.005;
+/// The golden file's input: five fixed DAQ samples (the first 5 ms of `scenes/small.toml`
+/// as the twin computed them when they were taken; no physics runs here, so a change of the
+/// physics never changes the golden file).
+const GOLDEN_SAMPLES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.samples.json");
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("sheartwin-mcap-{}-{name}", std::process::id()));
@@ -26,20 +29,29 @@ fn small_scene() -> twin::Scene {
     crate::scene_file::load_scene(Some(Path::new(path)), &[]).unwrap()
 }
 
-fn record_small(path: &Path) -> Vec<twin::DaqSample> {
+fn golden_samples() -> Vec<twin::DaqSample> {
+    serde_json::from_str(&std::fs::read_to_string(GOLDEN_SAMPLES).unwrap()).unwrap()
+}
+
+/// The fixed samples logged as `sheartwin record --reproducible` logs a run, in memory.
+fn log_golden_samples() -> (Vec<twin::DaqSample>, Vec<u8>) {
     let scene = small_scene();
+    let samples = golden_samples();
     let info = RunInfo::new(&scene, "fast", msgs::channels::DEFAULT_NAMESPACE, true).unwrap();
-    crate::record_cmd::record(&scene, GOLDEN_SIM_TIME_S, path, &info)
-        .unwrap()
-        .0
+    let mut log = McapLog::in_memory(Path::new(GOLDEN), &info).unwrap();
+    let geometry = WireGeometry::from_scene(&scene);
+    for s in &samples {
+        log.write_daq(&daq_messages(s, &geometry), 0).unwrap();
+    }
+    log.finish().unwrap();
+    (samples, log.into_inner().into_inner())
 }
 
 #[test]
 fn golden_file_byte_for_byte_and_read_back() {
-    let path = scratch("golden").join("small.mcap");
-    let samples = record_small(&path);
+    let (samples, bytes) = log_golden_samples();
     assert_eq!(samples.len(), 5);
-    let bytes = std::fs::read(&path).unwrap();
+    let path = Path::new(GOLDEN);
 
     let summary = Summary::read(&bytes).unwrap().expect("a summary section");
     let stats = summary.stats.as_ref().expect("statistics");
@@ -75,7 +87,7 @@ fn golden_file_byte_for_byte_and_read_back() {
         assert_eq!(c.metadata["offered_qos_profiles"], qos_yaml(&row.qos));
         assert!(c.metadata["topic_type_hash"].starts_with("RIHS01_"));
     }
-    let run = read::metadata(&path, &bytes, &summary, RUN_METADATA)
+    let run = read::metadata(path, &bytes, &summary, RUN_METADATA)
         .unwrap()
         .unwrap();
     assert_eq!(run["seed"], "3");
@@ -95,7 +107,12 @@ fn golden_file_byte_for_byte_and_read_back() {
         .collect();
     assert_eq!(load_cell.len(), samples.len());
     for (m, s) in load_cell.iter().zip(&samples) {
-        let expected = daq_messages(s, &geometry).lid_load_cell;
+        let expected = daq_messages(s, &geometry)
+            .get(ChannelId::LidLoadCell)
+            .cloned()
+            .map(WrenchStamped::try_from)
+            .unwrap()
+            .unwrap();
         assert_eq!(m.data.as_ref(), msgs::cdr::to_cdr(&expected).unwrap());
         assert_eq!(
             msgs::cdr::from_cdr::<WrenchStamped>(&m.data).unwrap(),
@@ -164,13 +181,13 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
     cut.extend_from_slice(&full[on_disk.len()..on_disk.len() + 20]);
     std::fs::write(&path, &cut).unwrap();
 
-    let err = crate::export_cmd::export(&path, &dir.join("csv"), false).unwrap_err();
+    let err = crate::export::export(&path, &dir.join("csv"), false).unwrap_err();
     assert!(err.to_string().contains("truncated"), "{err}");
     let out = dir.join("fixed.mcap");
-    let r = crate::recover_cmd::recover(&path, &out).unwrap();
+    let r = recover(&path, &out).unwrap();
     assert_eq!(
         r,
-        crate::recover_cmd::Recovered {
+        Recovered {
             messages: 2,
             cut_short: true
         }
@@ -180,7 +197,7 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
     assert_eq!(summary.stats.unwrap().message_count, 2);
     assert_eq!(summary.channels.len(), CHANNELS.len());
     assert_eq!(summary.metadata_indexes.len(), 2);
-    assert!(crate::export_cmd::export(&out, &dir.join("csv"), false).is_ok());
+    assert!(crate::export::export(&out, &dir.join("csv"), false).is_ok());
 }
 
 #[test]
@@ -197,8 +214,8 @@ fn bad_input_is_a_clear_error() {
     ] {
         let out = dir.join("out.mcap");
         for err in [
-            crate::recover_cmd::recover(file, &out).unwrap_err(),
-            crate::export_cmd::export(file, &dir.join("csv"), true).unwrap_err(),
+            recover(file, &out).unwrap_err(),
+            crate::export::export(file, &dir.join("csv"), true).unwrap_err(),
         ] {
             assert!(err.to_string().contains(says), "{err}");
         }
@@ -251,7 +268,7 @@ fn utc_text_of_known_instants() {
 }
 
 /// The logger alone, and its cost next to the twin's own time per sample (small scene):
-/// `cargo test --release -p sheartwin --bin sheartwin logger_bench -- --ignored --nocapture`.
+/// `cargo test --release -p sheartwin --lib logger_bench -- --ignored --nocapture`.
 #[test]
 #[ignore = "benchmark"]
 fn logger_bench() {

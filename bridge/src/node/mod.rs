@@ -1,15 +1,18 @@
 //! `sheartwin run`: the twin live on ROS 2.
 //!
-//! The twin steps on its own thread (no async in the physics); the ROS side runs on tokio with
-//! ros2-client. They talk through crossbeam channels: samples go out through a bounded
-//! channel that the simulation never waits on (a full channel drops and counts), commands
-//! (setpoints, pause, resume, reset, stop) come in through an unbounded one. A publish thread
-//! turns samples into messages, so a slow subscriber never stalls the simulation and a
-//! stalled simulation never blocks ROS.
+//! The engine steps on its own thread, driven by [`sim`] (no async in the physics); the ROS
+//! side runs on tokio with ros2-client. They talk through crossbeam channels: samples go out
+//! through a bounded channel that the driver never waits on (a full channel drops and
+//! counts), commands (setpoints, pause, resume, reset, stop) come in through an unbounded one
+//! from [`inputs`]. A publish thread ([`publish`]) turns samples into messages, so a slow
+//! subscriber never stalls the simulation and a stalled simulation never blocks ROS.
 
-pub(crate) mod ros;
-mod sim;
-pub(crate) mod wire;
+pub mod inputs;
+pub mod publish;
+pub mod sim;
+
+pub use inputs::subscribed_channels;
+pub use publish::{published_channels, RunEnd};
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -20,6 +23,9 @@ use msgs::channels::{DEFAULT_NAMESPACE, NODE_NAME};
 use ros2_client::{NodeName, NodeOptions};
 
 use crate::mcap_log::{default_path, McapLog, RunInfo};
+use crate::ros::{self, ros_err};
+use crate::scene_file::SceneArgs;
+use crate::wire::WireGeometry;
 use crate::BridgeError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -31,7 +37,7 @@ pub enum Pace {
 }
 
 impl Pace {
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Pace::Realtime => "realtime",
             Pace::Fast => "fast",
@@ -41,22 +47,14 @@ impl Pace {
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Scene file (TOML); the built-in paper scene when omitted.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
-    /// Override a scene field by its dotted path, e.g. --set drive.speed_m_s=2.8
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// `realtime` holds sim time to wall time; `fast` runs flat out.
     #[arg(long, value_enum, default_value_t = Pace::Realtime)]
     pub pace: Pace,
     /// Stop after this much sim time, seconds, from the start (default: run until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
-    /// Start from a checkpoint (`sheartwin simulate --save-state`) instead of packing a new
-    /// bed; sim time goes on from the checkpoint's, and `reset` returns to it.
-    #[arg(long, value_name = "FILE.json")]
-    pub load_state: Option<PathBuf>,
     /// ROS 2 namespace of the node and its relative topics.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
@@ -79,11 +77,12 @@ impl RunArgs {
     /// built-in paper scene outside the repository), until Ctrl-C.
     pub fn main_job() -> RunArgs {
         RunArgs {
-            scene: Some(PathBuf::from("scenes/paper.toml")).filter(|p| p.exists()),
-            sets: Vec::new(),
+            scene: SceneArgs {
+                scene: Some(PathBuf::from("scenes/paper.toml")).filter(|p| p.exists()),
+                ..SceneArgs::default()
+            },
             pace: Pace::Realtime,
             duration: None,
-            load_state: None,
             namespace: DEFAULT_NAMESPACE.to_string(),
             paused: false,
             handoff_log: None,
@@ -94,9 +93,10 @@ impl RunArgs {
 }
 
 /// How long the node stays up after its last sample so reliable writers can resend.
-pub(crate) const FLUSH: Duration = Duration::from_millis(300);
+pub const FLUSH: Duration = Duration::from_millis(300);
 
-pub fn run(args: RunArgs) -> Result<(), BridgeError> {
+/// Runs the node until Ctrl-C, the end of `--duration` or a fatal error.
+pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(BridgeError::Usage(format!(
@@ -107,12 +107,13 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
     let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
-    let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
-    let engine = crate::scene_file::new_engine(&scene, args.load_state.as_deref())?;
+    let scene = args.scene.scene()?;
+    let engine = args.scene.engine(&scene)?;
     let mcap = if args.no_log {
         None
     } else {
-        let info = RunInfo::new(&scene, args.pace.name(), &args.namespace, false)?;
+        let info = RunInfo::new(&scene, args.pace.name(), &args.namespace, false)?
+            .with_engine(engine.as_ref());
         let path = args.mcap.clone().unwrap_or_else(|| default_path(&info));
         Some(Arc::new(Mutex::new(McapLog::create(&path, &info)?)))
     };
@@ -121,11 +122,11 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let context = ros::context(domain, networks)?;
         let mut node = context
             .new_node(node_name, NodeOptions::new().enable_rosout(true))
-            .map_err(|e| BridgeError::Ros(format!("node: {e:?}")))?;
-        let publishers = ros::Publishers::new(&mut node, &args.namespace)?;
-        let inputs = ros::Inputs::new(&mut node, &args.namespace)?;
+            .map_err(|e| ros_err("node", e))?;
+        let publishers = publish::Publishers::new(&mut node, &args.namespace)?;
+        let inputs = inputs::Inputs::new(&mut node, &args.namespace)?;
         let log = node.logging_handle();
-        let spinner = node.spinner().map_err(|e| BridgeError::Ros(format!("spinner: {e:?}")))?;
+        let spinner = node.spinner().map_err(|e| ros_err("spinner", e))?;
         tokio::spawn(spinner.spin());
 
         let (command_tx, command_rx) = crossbeam_channel::unbounded();
@@ -150,10 +151,10 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
                 args.namespace
             ),
         ));
-        let publish = ros::PublishLoop {
+        let publish = publish::PublishLoop {
             publishers,
             log: node.logging_handle(),
-            geometry: wire::WireGeometry::from_scene(&scene),
+            geometry: WireGeometry::from_scene(&scene),
             hardware_id: node.fully_qualified_name(),
             pace: args.pace.name(),
             handoff_log: args.handoff_log.clone(),
@@ -172,7 +173,10 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
         let sim_thread = std::thread::Builder::new()
             .name("twin".into())
             .spawn(move || sim::run(config, engine, channels))
-            .map_err(|e| BridgeError::Ros(format!("simulation thread: {e}")))?;
+            .map_err(|e| BridgeError::Thread {
+                what: "simulation thread",
+                source: e,
+            })?;
         let (done_tx, done_rx) = tokio::sync::oneshot::channel();
         let publish_thread = std::thread::Builder::new()
             .name("publish".into())
@@ -181,12 +185,18 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
                 let _ = done_tx.send(());
                 end
             })
-            .map_err(|e| BridgeError::Ros(format!("publish thread: {e}")))?;
+            .map_err(|e| BridgeError::Thread {
+                what: "publish thread",
+                source: e,
+            })?;
 
         tokio::select! {
             _ = inputs.serve(&command_tx, &log) => {}
             r = tokio::signal::ctrl_c() => {
-                r.map_err(|e| BridgeError::Ros(format!("Ctrl-C handler: {e}")))?;
+                r.map_err(|e| BridgeError::Thread {
+                    what: "Ctrl-C handler",
+                    source: e,
+                })?;
                 let _ = command_tx.send(sim::Command::Stop);
             }
             _ = done_rx => {}
@@ -198,22 +208,16 @@ pub fn run(args: RunArgs) -> Result<(), BridgeError> {
             (sim_ok, end)
         })
         .await
-        .map_err(|e| BridgeError::Ros(format!("joining threads: {e}")))?;
+        .map_err(|_| BridgeError::ThreadEnded("joining"))?;
         let end = match end {
             (true, Ok(end)) => end?,
-            _ => return Err(BridgeError::Ros("a node thread panicked".into())),
+            (false, _) => return Err(BridgeError::ThreadEnded("simulation")),
+            (true, Err(_)) => return Err(BridgeError::ThreadEnded("publish")),
         };
         tokio::time::sleep(FLUSH).await;
         drop(node);
         Ok::<_, BridgeError>(end)
     })?;
     runtime.shutdown_timeout(Duration::from_secs(1));
-    let rate = end
-        .particle_steps_per_s
-        .map_or(String::new(), |r| format!(", {r:.0} particle-steps/s"));
-    eprintln!(
-        "sheartwin: stopped at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures{rate}",
-        end.time_s, end.wall_s, end.published_samples, end.publish_failures
-    );
-    Ok(())
+    Ok(end)
 }

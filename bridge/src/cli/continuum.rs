@@ -7,8 +7,8 @@ use twin::continuum::{ContinuumModel, ContinuumParams, ContinuumState, Posing};
 use twin::scene::apply_overrides;
 use twin::Scene;
 
-use crate::scene_file::parse_overrides;
-use crate::BridgeError;
+use bridge::scene_file::parse_overrides;
+use bridge::BridgeError;
 
 #[derive(Args)]
 pub struct ContinuumArgs {

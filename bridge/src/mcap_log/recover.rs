@@ -1,26 +1,16 @@
-//! `sheartwin recover`: rewrites an MCAP log cut short (a killed run: no summary, maybe half a
-//! chunk at the end) into a complete file holding every record of its completed chunks.
+//! Recovery of a log cut short (a killed run: no summary, maybe half a chunk at the end):
+//! a complete file holding every record of its completed chunks.
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::Path;
 
-use clap::Args;
 use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
 use mcap::{Compression, WriteOptions};
 
-use crate::mcap_log::{self, read};
+use super::{read, CHUNK_SIZE_BYTES};
 use crate::BridgeError;
-
-#[derive(Args, Debug)]
-pub struct RecoverArgs {
-    /// The damaged log.
-    pub file: PathBuf,
-    /// Where to write the complete file (default: FILE with `.recovered.mcap`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
 
 /// What a recovery kept.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,26 +20,8 @@ pub struct Recovered {
     pub cut_short: bool,
 }
 
-pub fn run(args: RecoverArgs) -> Result<(), BridgeError> {
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.file.with_extension("recovered.mcap"));
-    let r = recover(&args.file, &out)?;
-    eprintln!(
-        "sheartwin: recovered {} messages into {}{}",
-        r.messages,
-        out.display(),
-        if r.cut_short {
-            " (the input's last, unfinished chunk is lost)"
-        } else {
-            ""
-        }
-    );
-    Ok(())
-}
-
-pub fn recover(input: &std::path::Path, out: &std::path::Path) -> Result<Recovered, BridgeError> {
+/// Rewrites `input` into `out`.
+pub fn recover(input: &Path, out: &Path) -> Result<Recovered, BridgeError> {
     if input == out {
         return Err(BridgeError::Usage(
             "recover: --out must differ from the input file".into(),
@@ -77,7 +49,7 @@ pub fn recover(input: &std::path::Path, out: &std::path::Path) -> Result<Recover
         .library(library)
         .compression(Some(Compression::Zstd))
         .compression_threads(0)
-        .chunk_size(Some(mcap_log::CHUNK_SIZE_BYTES))
+        .chunk_size(Some(CHUNK_SIZE_BYTES))
         .create(BufWriter::new(file))
         .map_err(write_err)?;
     let mut messages = 0;

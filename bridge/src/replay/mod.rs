@@ -24,7 +24,7 @@ use msgs::{schema, MsgsError, RosMessage};
 use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher};
 
 use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
-use crate::node::ros;
+use crate::ros;
 use crate::BridgeError;
 
 #[derive(Args, Debug)]
@@ -401,15 +401,16 @@ fn with_clock(messages: Vec<Outgoing<'_>>, track: usize) -> Result<Vec<Outgoing<
 }
 
 /// How a replay went.
-struct Played {
-    published: u64,
-    failures: u64,
-    passes: u64,
-    wall_s: f64,
+#[derive(Debug, Clone)]
+pub struct Played {
+    pub published: u64,
+    pub failures: u64,
+    pub passes: u64,
+    pub wall_s: f64,
     /// How late messages went out against the schedule, worst and mean, seconds.
-    max_lag_s: f64,
-    mean_lag_s: f64,
-    interrupted: bool,
+    pub max_lag_s: f64,
+    pub mean_lag_s: f64,
+    pub interrupted: bool,
 }
 
 /// Waits `d` unless Ctrl-C comes first; true if it did.
@@ -469,9 +470,18 @@ fn play(
     })
 }
 
-pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
+/// What a replay did: `None` when Ctrl-C came before the first message.
+#[derive(Debug, Clone)]
+pub struct Replayed {
+    pub played: Option<Played>,
+    /// The log time the plan spans, s.
+    pub span_s: f64,
+}
+
+/// Checks the file and the arguments, then plays the log on ROS 2.
+pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
     let bytes = read::load(&args.file)?;
-    let plan = plan(&args.file, &bytes, &args)?;
+    let plan = plan(&args.file, &bytes, args)?;
     // The environment after the file: no DDS unless everything above was right.
     let (domain, networks) = ros::environment()?;
     let runtime = ros::runtime()?;
@@ -517,24 +527,10 @@ pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
     drop(node);
     drop(stop_tx);
     runtime.shutdown_timeout(Duration::from_secs(1));
-    match played {
-        None => eprintln!("sheartwin: replay stopped by Ctrl-C before the first message"),
-        Some(p) => eprintln!(
-            "sheartwin: replayed {} messages ({} publish failures) from {} in {:.3} s wall, {} pass{}{}: log span {:.3} s at rate {}, behind schedule at most {:.3} ms (mean {:.3} ms)",
-            p.published,
-            p.failures,
-            args.file.display(),
-            p.wall_s,
-            p.passes,
-            if p.passes == 1 { "" } else { "es" },
-            if p.interrupted { ", stopped by Ctrl-C" } else { "" },
-            plan.span_s(),
-            args.rate,
-            p.max_lag_s * 1e3,
-            p.mean_lag_s * 1e3
-        ),
-    }
-    Ok(())
+    Ok(Replayed {
+        played,
+        span_s: plan.span_s(),
+    })
 }
 
 #[cfg(test)]

@@ -6,25 +6,19 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use twin::engine::Summary;
 
-use crate::BridgeError;
+use bridge::scene_file::SceneArgs;
+use bridge::BridgeError;
 
 #[derive(Args)]
 pub struct SimulateArgs {
-    /// Scene file (TOML); the built-in paper scene when omitted.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Simulated time to run, seconds.
     #[arg(long, default_value_t = 0.01)]
     pub sim_time: f64,
-    /// Override a scene field by its dotted path, e.g. --set drive.speed_m_s=2.8
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
     /// Write the JSON summary here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Start from a checkpoint instead of packing a new bed.
-    #[arg(long)]
-    pub load_state: Option<PathBuf>,
     /// Write a checkpoint at the end of the run.
     #[arg(long)]
     pub save_state: Option<PathBuf>,
@@ -34,14 +28,14 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
-    let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
+    let scene = args.scene.scene()?;
     if !(args.sim_time.is_finite() && args.sim_time > 0.0) {
         return Err(BridgeError::Usage(format!(
             "--sim-time {} must be a positive number of seconds",
             args.sim_time
         )));
     }
-    let mut engine = crate::scene_file::new_engine(&scene, args.load_state.as_deref())?;
+    let mut engine = args.scene.engine(&scene)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;
     let identity = engine.identity();
     let settings: Vec<String> = engine
@@ -124,7 +118,7 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
     }
     if let Some(path) = &args.save_state {
-        crate::scene_file::save_checkpoint(engine.as_ref(), path)?;
+        bridge::scene_file::save_checkpoint(engine.as_ref(), path)?;
     }
     Ok(())
 }

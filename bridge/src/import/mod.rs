@@ -10,7 +10,7 @@
 //!   1970-01-01T00:00:00Z), rounded to the ns; `publish_time` = `log_time`. Negative times are
 //!   refused; times must strictly increase.
 //! - Measurements, one message per row at `log_time` = row time, header stamps = row time,
-//!   built by the node's own mapping (`node::wire::daq_messages`): `trough/velocity`
+//!   built by the node's own mapping (`wire::daq_messages`): `trough/velocity`
 //!   (linear.x = speed, angular.z = speed / mean radius), `film/thickness` (a float32 on the
 //!   wire: the round trip is exact to float32 there), `lid/load_cell` (force.z = supporting
 //!   load, torque.z = frictional torque), `section/lid_force` (x = shear, z = normal),
@@ -38,14 +38,13 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use msgs::channels::{ChannelId, DEFAULT_NAMESPACE};
-use msgs::types::Time;
 use twin::scene::{LOAD_RANGE_PA, SPEED_RANGE_M_S};
-use twin::{DaqSample, WallReading};
+use twin::{DaqSample, Setpoint, SetpointKind, WallReading};
 
 use mapping::{Mapping, Quantity};
 
 use crate::mcap_log::{sim_log_time_ns, McapLog};
-use crate::node::wire::{daq_messages, load_setpoint, speed_setpoint, WireGeometry};
+use crate::wire::{daq_messages, setpoint_message, WireGeometry};
 use crate::BridgeError;
 
 /// Name of the metadata record of an imported trace.
@@ -73,7 +72,16 @@ pub struct ImportArgs {
     pub provenance: Option<PathBuf>,
 }
 
-pub fn run(args: ImportArgs) -> Result<(), BridgeError> {
+/// What an import wrote.
+#[derive(Debug, Clone)]
+pub struct Imported {
+    pub rows: usize,
+    pub messages: u64,
+    /// Gaps and the like: the trace is written, with these stored in it.
+    pub warnings: Vec<String>,
+}
+
+pub fn run(args: &ImportArgs) -> Result<Imported, BridgeError> {
     let mapping = Mapping::load(args.map.as_deref())?;
     let meta = parse_meta(&args.meta)?;
     let provenance = match &args.provenance {
@@ -81,21 +89,17 @@ pub fn run(args: ImportArgs) -> Result<(), BridgeError> {
         None => None,
     };
     let trace = read_trace(&args.csv, &mapping)?;
-    for w in &trace.warnings {
-        eprintln!("sheartwin: warning: {}: {w}", args.csv.display());
-    }
     let messages = write_trace(
         &trace,
         &args.out,
         &mapping,
         &trace_metadata(&args.csv, &trace, &mapping, &meta, provenance.as_deref()),
     )?;
-    eprintln!(
-        "sheartwin: {} rows, {messages} messages in {}",
-        trace.rows(),
-        args.out.display()
-    );
-    Ok(())
+    Ok(Imported {
+        rows: trace.rows(),
+        messages,
+        warnings: trace.warnings.clone(),
+    })
 }
 
 /// Keys of the `trace` record that the importer writes itself.
@@ -391,6 +395,25 @@ pub fn write_trace(
     };
     let area_m2 = g.section_area_m2();
     let has = |q: Quantity| mapping.get(q).is_some();
+    // The channels a row fills: what the mapping has data for.
+    let carries = |id: ChannelId| match id {
+        ChannelId::TroughVelocity | ChannelId::Clock => true,
+        ChannelId::FilmThickness => has(Quantity::FilmThickness),
+        ChannelId::LidLoadCell => has(Quantity::SupportingLoad),
+        ChannelId::BottomNormalStress
+        | ChannelId::BottomShearStress
+        | ChannelId::SectionBottomForce => has(Quantity::BottomNormalForce),
+        ChannelId::LidNormalStress | ChannelId::LidShearStress | ChannelId::SectionLidForce => {
+            has(Quantity::LidNormalForce)
+        }
+        // Never in a trace: model state, health, and the inputs (written above).
+        ChannelId::SolidFraction
+        | ChannelId::GranularTemperature
+        | ChannelId::Diagnostics
+        | ChannelId::Rosout
+        | ChannelId::SpeedSetpoint
+        | ChannelId::LoadSetpoint => false,
+    };
     let mut log = McapLog::create_with(
         out,
         DEFAULT_NAMESPACE,
@@ -406,21 +429,18 @@ pub fn write_trace(
         } else {
             trace.boundary_ns(row)
         };
-        if changed(Quantity::TroughSpeed) {
-            log.write(
-                ChannelId::SpeedSetpoint,
-                at_ns,
-                at_ns,
-                &speed_setpoint(Time::from_ns(at_ns), speed),
-            )?;
-        }
-        if changed(Quantity::LoadSetpoint) {
-            log.write(
-                ChannelId::LoadSetpoint,
-                at_ns,
-                at_ns,
-                &load_setpoint(Time::from_ns(at_ns), load),
-            )?;
+        for (kind, q, value) in [
+            (SetpointKind::Speed, Quantity::TroughSpeed, speed),
+            (SetpointKind::Load, Quantity::LoadSetpoint, load),
+        ] {
+            if changed(q) {
+                let (id, m) = setpoint_message(&Setpoint {
+                    kind,
+                    value,
+                    stamp_ns: at_ns as i64,
+                });
+                log.write(id, at_ns, at_ns, &m)?;
+            }
         }
 
         // The row as a twin sample, so the node's own mapping gives its messages.
@@ -448,28 +468,12 @@ pub fn write_trace(
             frictional_torque_n_m: v(Quantity::FrictionalTorque),
             ..DaqSample::default()
         };
-        let m = daq_messages(&sample, &wire);
         let t = trace.time_ns[row];
-        log.write(ChannelId::TroughVelocity, t, t, &m.trough_velocity)?;
-        if has(Quantity::FilmThickness) {
-            log.write(ChannelId::FilmThickness, t, t, &m.film_thickness)?;
+        for (id, m) in daq_messages(&sample, &wire).messages {
+            if carries(id) {
+                log.write(id, t, t, &m)?;
+            }
         }
-        if has(Quantity::SupportingLoad) {
-            log.write(ChannelId::LidLoadCell, t, t, &m.lid_load_cell)?;
-        }
-        if has(Quantity::BottomNormalForce) {
-            log.write(ChannelId::BottomNormalStress, t, t, &m.bottom_normal_stress)?;
-            log.write(ChannelId::BottomShearStress, t, t, &m.bottom_shear_stress)?;
-        }
-        if has(Quantity::LidNormalForce) {
-            log.write(ChannelId::LidNormalStress, t, t, &m.lid_normal_stress)?;
-            log.write(ChannelId::LidShearStress, t, t, &m.lid_shear_stress)?;
-            log.write(ChannelId::SectionLidForce, t, t, &m.section_lid_force)?;
-        }
-        if has(Quantity::BottomNormalForce) {
-            log.write(ChannelId::SectionBottomForce, t, t, &m.section_bottom_force)?;
-        }
-        log.write(ChannelId::Clock, t, t, &m.clock)?;
     }
     log.finish()
 }

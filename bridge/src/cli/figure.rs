@@ -8,8 +8,8 @@ use clap::Args;
 use plotters::prelude::*;
 use twin::continuum::ContinuumState;
 
-use crate::continuum_cmd::{model, PosingArgs};
-use crate::BridgeError;
+use super::continuum::{model, PosingArgs};
+use bridge::BridgeError;
 
 #[derive(Args)]
 pub struct FigureArgs {

@@ -45,12 +45,9 @@ pub const WIDE_COLUMNS: [&str; 10] = [
 /// The documented range of load setpoints the node accepts (channel table).
 const LOAD_SETPOINT_RANGE_PA: (f64, f64) = (1.0, 100_000.0);
 
-pub fn run(args: ExportArgs) -> Result<(), BridgeError> {
-    let written = export(&args.file, &args.csv, args.wide)?;
-    for p in written {
-        eprintln!("sheartwin: wrote {}", p.display());
-    }
-    Ok(())
+/// Exports as the arguments say; returns the files written.
+pub fn run(args: &ExportArgs) -> Result<Vec<PathBuf>, BridgeError> {
+    export(&args.file, &args.csv, args.wide)
 }
 
 /// A decoded message: header stamp (or clock) in seconds and the values of its columns.
