@@ -6,30 +6,25 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
+use common::{path_str as s, repo as root, stderr};
 use serde_json::Value;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn sheartwin(args: &[&str], domain: u16) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .args(args)
-        .current_dir(root())
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .output()
-        .expect("sheartwin runs")
+    let domain = domain.to_string();
+    common::sheartwin_with(
+        args,
+        &[
+            ("ROS_DOMAIN_ID", &domain),
+            ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        ],
+    )
 }
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
+/// A fresh scratch folder for one test.
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sheartwin-hil-test-{name}-{}", std::process::id()));
+    let d = common::scratch("hil-test", name);
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -37,10 +32,6 @@ fn scratch(name: &str) -> PathBuf {
 
 fn report(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 const CHANNELS: [&str; 8] = [

@@ -4,41 +4,20 @@
 //! (exit status 2) naming the row and column; another lab's column names and units import
 //! through a mapping file alone.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use mcap::{MessageStream, Summary};
 use msgs::cdr::from_cdr;
 use msgs::types::{FluidPressure, Range, TwistStamped, WrenchStamped};
 
-fn sheartwin(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("sheartwin runs")
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
+use common::{path_str, repo, sheartwin, stderr};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sheartwin-import-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn path_str(p: &Path) -> &str {
-    p.to_str().unwrap()
+    common::scratch("import", name)
 }
 
 const EXCERPT_A: &str = "bridge/tests/data/traceA_excerpt.csv";
@@ -329,13 +308,7 @@ fn assert_refused(csv: &Path, extra: &[&str], needles: &[&str]) {
     let out = scratch("refused.mcap");
     let mut args = vec!["import", path_str(csv), "--out", path_str(&out)];
     args.extend_from_slice(extra);
-    let o = sheartwin(&args);
-    let e = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{e}");
-    assert!(!e.contains("panicked"), "{e}");
-    for needle in needles {
-        assert!(e.contains(needle), "`{needle}` missing from: {e}");
-    }
+    common::assert_refused(&sheartwin(&args), needles);
 }
 
 /// Replaces the `column`-th field of data row `row` (1-based) in CSV text.

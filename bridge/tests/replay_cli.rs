@@ -3,33 +3,23 @@
 //! environment names a discovery range replay refuses, so a case that got past them would
 //! still stop (with a different message, failing the test) instead of starting DDS.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");
 const BAD_RANGE: &str = "NOT_A_RANGE";
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sheartwin-replay-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("replay-cli", name)
 }
 
 /// Runs `sheartwin replay FILE ARGS...`; exit status 2 and each of `needles` in stderr.
 fn assert_refused(file: &Path, args: &[&str], needles: &[&str]) {
-    let o = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .arg("replay")
-        .arg(file)
-        .args(args)
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", BAD_RANGE)
-        .output()
-        .unwrap();
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
-    assert!(!e.contains("panicked"), "{e}");
-    for n in needles {
-        assert!(e.contains(n), "{args:?}: `{n}` missing from: {e}");
-    }
+    let mut all = vec!["replay", common::path_str(file)];
+    all.extend_from_slice(args);
+    let o = common::sheartwin_with(&all, &[("ROS_AUTOMATIC_DISCOVERY_RANGE", BAD_RANGE)]);
+    common::assert_refused(&o, needles);
 }
 
 #[test]

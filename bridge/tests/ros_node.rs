@@ -11,15 +11,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use common::repo as root;
 use msgs::channels::{Direction, CHANNELS};
 use serde_json::Value;
 use twin::{DaqSample, Scene, Twin};
 
 const NS: &str = "/sheartwin";
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 fn python() -> PathBuf {
     let p = std::env::var("SHEARTWIN_ROS_PYTHON")

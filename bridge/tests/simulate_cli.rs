@@ -2,42 +2,19 @@
 //! (exit status 2) naming the field, value and allowed range; a good run writes the JSON
 //! summary; checkpoints round-trip.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn sheartwin(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("sheartwin runs")
-}
+use std::path::PathBuf;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
+use common::{sheartwin, stderr};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sheartwin-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    common::scratch("cli", name)
 }
 
 /// The command is refused as bad input (exit status 2) with each of `needles` in its message.
 fn assert_refused(args: &[&str], needles: &[&str]) {
-    let o = sheartwin(args);
-    let e = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{e}");
-    for needle in needles {
-        assert!(e.contains(needle), "`{needle}` missing from: {e}");
-    }
+    common::assert_refused(&sheartwin(args), needles);
 }
 
 #[test]

@@ -12,16 +12,15 @@ fn check_balances(sets: &[&str]) {
     let before = twin.ledger();
     twin.advance(2000);
     let after = twin.ledger();
+    let window = after.since(&before);
     let m = twin.material().mass_kg;
 
     // x and y momentum: walls + body forces = change of bead momentum.
-    let walls =
-        |l: &twin::pipeline::Ledger| l.wall_impulse_n_s.iter().copied().sum::<glam::DVec3>();
     let impulse =
-        (walls(&after) - walls(&before)) + (after.body_impulse_n_s - before.body_impulse_n_s);
-    let change = after.momentum_end_kg_m_s - before.momentum_end_kg_m_s;
+        window.wall_impulse_n_s.iter().copied().sum::<glam::DVec3>() + window.body_impulse_n_s;
+    let change = window.momentum_end_kg_m_s - window.momentum_start_kg_m_s;
     let scale = impulse.abs().max(change.abs()).max_element().max(m * 1e-3);
-    let residual = impulse - change;
+    let residual = window.momentum_residual_kg_m_s();
     assert!(
         residual.x.abs() < 1e-9 * scale,
         "x momentum does not close: {residual}, scale {scale:e}"
@@ -32,23 +31,21 @@ fn check_balances(sets: &[&str]) {
     );
     // The floor and side walls drive the beads forward: positive x impulse into the bed.
     assert!(
-        after.wall_impulse_n_s[0].x - before.wall_impulse_n_s[0].x > 0.0,
+        window.wall_impulse_n_s[0].x > 0.0,
         "the floor must drag the beads along +x"
     );
 
     // Energy: wall work + body work = change of kinetic energy + dissipation.
-    let work = after.wall_work_j.iter().sum::<f64>() - before.wall_work_j.iter().sum::<f64>()
-        + (after.body_work_j - before.body_work_j);
-    let dissipation = after.dissipation() - before.dissipation();
-    let d_kinetic = after.kinetic_end_j - before.kinetic_end_j;
-    let residual = work - dissipation - d_kinetic;
+    let work = window.wall_work_j.iter().sum::<f64>() + window.body_work_j;
+    let dissipation = window.dissipation();
+    let residual = window.energy_residual_j();
     assert!(
         residual.abs() < 1e-9 * work.abs().max(dissipation),
         "energy ledger does not close: {residual:e} of {work:e}"
     );
     assert!(dissipation > 0.0, "collisions dissipate");
-    assert!(after.dissipation_normal_j - before.dissipation_normal_j > 0.0);
-    assert!(after.dissipation_friction_j - before.dissipation_friction_j > 0.0);
+    assert!(window.dissipation_normal_j > 0.0);
+    assert!(window.dissipation_friction_j > 0.0);
     // No step creates energy in its collisions (beyond round-off of its own size).
     assert!(
         after.min_step_dissipation_j > -1e-9 * dissipation,

@@ -30,13 +30,13 @@ use trace::{Quantity, Series, Trace, TraceScene};
 
 #[derive(Args, Debug)]
 pub struct HilArgs {
-    /// The trace: an imported recording (`sheartwin import`) or a run log of the twin.
+    /// The trace: an imported recording (`sheartwin import`) or a run log of the twin. The
+    /// twin runs `--scene` when given (so any tier can be held against any trace), else the
+    /// scene the trace names, else the default; `--load-state` starts it from a prepared
+    /// bed, conditioning then running from the checkpoint's time.
     #[arg(long, value_name = "FILE.mcap")]
     pub trace: PathBuf,
-    /// `--scene` wins over the scene the trace names, so that any tier of the twin can be
-    /// held against any trace; without it, the trace's scene, else the default.
-    /// `--load-state`: a prepared (pre-sheared) bed; conditioning then runs from the
-    /// checkpoint's time.
+    /// The twin's scene and start (see `--trace`).
     #[command(flatten)]
     pub scene: SceneArgs,
     /// Tolerance spec (default: NAME.tolerance.toml beside the trace; without one, every

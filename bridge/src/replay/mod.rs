@@ -14,14 +14,11 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use crossbeam_channel::{Receiver, RecvTimeoutError};
-use msgs::cdr::{from_cdr, to_cdr};
+use msgs::cdr::to_cdr;
 use msgs::channels::{ChannelId, Qos, CHANNELS, DEFAULT_NAMESPACE};
-use msgs::types::{
-    Clock, DiagnosticArray, FluidPressure, Log, Range, RelativeHumidity, Temperature, Time,
-    TwistStamped, WrenchStamped,
-};
-use msgs::{schema, MsgsError, RosMessage};
-use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher};
+use msgs::types::{Clock, Time};
+use msgs::{schema, AnyMessage, MsgsError, RosMessage};
+use ros2_client::{Name, NodeName, NodeOptions, Publisher};
 
 use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
 use crate::ros;
@@ -55,77 +52,38 @@ pub struct ReplayArgs {
     pub wait_for_subscribers: bool,
 }
 
-/// A typed publisher fed with recorded CDR bytes.
-trait Republish {
-    /// Decodes the bytes as its message type and publishes the message; `Ok(false)` when
-    /// DDS refused it.
-    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError>;
-    fn subscriptions(&self, node: &Node) -> usize;
-}
-
-impl<M: RosMessage> Republish for Publisher<M> {
-    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError> {
-        Ok(self.publish(from_cdr::<M>(cdr)?).is_ok())
-    }
-
-    fn subscriptions(&self, node: &Node) -> usize {
-        self.get_subscription_count(node)
-    }
-}
-
-/// Creates the typed publisher of a topic.
-type NewPublisher = fn(&mut Node, &Name, &Qos) -> Result<Box<dyn Republish>, BridgeError>;
-
-/// A message type replay can decode and publish.
-#[derive(Clone, Copy)]
+/// A message type replay can decode and publish: any of the channel table's ([`AnyMessage`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct ReplayType {
     name: &'static str,
-    decodes: fn(&[u8]) -> Result<(), MsgsError>,
-    publisher: NewPublisher,
 }
 
-fn decodes<M: RosMessage>(cdr: &[u8]) -> Result<(), MsgsError> {
-    from_cdr::<M>(cdr).map(drop)
-}
-
-fn publisher<M: RosMessage>(
-    node: &mut Node,
-    topic: &Name,
-    qos: &Qos,
-) -> Result<Box<dyn Republish>, BridgeError> {
-    let what = topic.to_string();
-    let ros_err = |e: &dyn std::fmt::Debug| ros::ros_err(&what, e);
-    let qos = ros::qos_profile(qos);
-    let t = node
-        .create_topic(topic, ros::type_name(M::TYPE_NAME)?, &qos)
-        .map_err(|e| ros_err(&e))?;
-    let p: Publisher<M> = node
-        .create_publisher(&t, Some(qos))
-        .map_err(|e| ros_err(&e))?;
-    Ok(Box::new(p))
-}
-
-fn replay_type<M: RosMessage>() -> ReplayType {
-    ReplayType {
-        name: M::TYPE_NAME,
-        decodes: decodes::<M>,
-        publisher: publisher::<M>,
+impl ReplayType {
+    fn decode(&self, cdr: &[u8]) -> Result<AnyMessage, MsgsError> {
+        AnyMessage::from_cdr(self.name, cdr)
     }
 }
 
 /// Every message type of the channel table.
-fn replay_types() -> [ReplayType; 9] {
-    [
-        replay_type::<TwistStamped>(),
-        replay_type::<Range>(),
-        replay_type::<WrenchStamped>(),
-        replay_type::<FluidPressure>(),
-        replay_type::<RelativeHumidity>(),
-        replay_type::<Temperature>(),
-        replay_type::<Clock>(),
-        replay_type::<DiagnosticArray>(),
-        replay_type::<Log>(),
-    ]
+fn replay_types() -> Vec<ReplayType> {
+    AnyMessage::TYPE_NAMES
+        .iter()
+        .map(|name| ReplayType { name })
+        .collect()
+}
+
+/// A track's publisher, fed with recorded CDR bytes.
+struct Republisher {
+    ty: ReplayType,
+    publisher: Publisher<AnyMessage>,
+}
+
+impl Republisher {
+    /// Decodes the bytes as the track's type and publishes the message; `Ok(false)` when
+    /// DDS refused it.
+    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError> {
+        Ok(self.publisher.publish(self.ty.decode(cdr)?).is_ok())
+    }
 }
 
 /// One published topic: a recorded channel (maybe remapped), or the `/clock` made from the
@@ -201,10 +159,9 @@ fn clock_track() -> Track {
     Track {
         recorded: None,
         topic: Name::parse(c.topic).expect("the table's /clock is a valid name"),
-        ty: replay_types()
-            .into_iter()
-            .find(|t| t.name == Clock::TYPE_NAME)
-            .expect("Clock is a replay type"),
+        ty: ReplayType {
+            name: Clock::TYPE_NAME,
+        },
         qos: c.qos,
     }
 }
@@ -285,7 +242,7 @@ fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>,
             }
         };
         let ty = tracks[track].ty;
-        (ty.decodes)(&m.data).map_err(|e| {
+        ty.decode(&m.data).map_err(|e| {
             file_err(format!(
                 "a message on {} at log time {} s does not decode as {}: {e}",
                 c.topic,
@@ -420,7 +377,7 @@ fn interrupted_within(stop: &Receiver<()>, d: Duration) -> bool {
 
 fn play(
     plan: &Plan,
-    publishers: &[Box<dyn Republish>],
+    publishers: &[Republisher],
     rate: f64,
     repeat: bool,
     stop: &Receiver<()>,
@@ -493,8 +450,13 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
     let publishers = plan
         .tracks
         .iter()
-        .map(|t| (t.ty.publisher)(&mut node, &t.topic, &t.qos))
-        .collect::<Result<Vec<_>, _>>()?;
+        .map(|t| {
+            Ok(Republisher {
+                ty: t.ty,
+                publisher: ros::publisher_on(&mut node, &t.topic, t.ty.name, &t.qos)?,
+            })
+        })
+        .collect::<Result<Vec<_>, BridgeError>>()?;
     let spinner = node.spinner().map_err(|e| ros::ros_err("spinner", e))?;
     runtime.spawn(spinner.spin());
     let (stop_tx, stop) = crossbeam_channel::bounded(1);
@@ -508,7 +470,10 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
 
     let mut interrupted = false;
     if args.wait_for_subscribers {
-        while !publishers.iter().all(|p| p.subscriptions(&node) > 0) {
+        while !publishers
+            .iter()
+            .all(|p| p.publisher.get_subscription_count(&node) > 0)
+        {
             if interrupted_within(&stop, Duration::from_millis(50)) {
                 interrupted = true;
                 break;

@@ -7,6 +7,9 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 use msgs::channels::{channel, Durability, Reliability};
 
+use msgs::cdr::from_cdr;
+use msgs::types::WrenchStamped;
+
 use super::*;
 
 const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");

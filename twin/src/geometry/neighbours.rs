@@ -148,10 +148,6 @@ impl NeighbourList {
         self.anchor.extend_from_slice(positions);
         self.rebuilds += 1;
     }
-
-    pub fn pair_count(&self) -> usize {
-        self.pairs.iter().map(Vec::len).sum()
-    }
 }
 
 /// A uniform grid of cells at least one cutoff wide.

@@ -61,6 +61,34 @@ impl Ledger {
         }
     }
 
+    /// The ledger of the stretch of run between `earlier` and `self` (two ledgers of one
+    /// twin): flows over the stretch, holdings at its two ends. `min_step_dissipation_j`
+    /// stays the whole run's.
+    pub fn since(&self, earlier: &Ledger) -> Ledger {
+        let mut wall_impulse_n_s = self.wall_impulse_n_s;
+        let mut wall_work_j = self.wall_work_j;
+        for k in 0..4 {
+            wall_impulse_n_s[k] -= earlier.wall_impulse_n_s[k];
+            wall_work_j[k] -= earlier.wall_work_j[k];
+        }
+        Ledger {
+            body_impulse_n_s: self.body_impulse_n_s - earlier.body_impulse_n_s,
+            body_work_j: self.body_work_j - earlier.body_work_j,
+            wall_impulse_n_s,
+            wall_work_j,
+            dissipation_normal_j: self.dissipation_normal_j - earlier.dissipation_normal_j,
+            dissipation_friction_j: self.dissipation_friction_j - earlier.dissipation_friction_j,
+            min_step_dissipation_j: self.min_step_dissipation_j,
+            kinetic_start_j: earlier.kinetic_end_j,
+            kinetic_end_j: self.kinetic_end_j,
+            momentum_start_kg_m_s: earlier.momentum_end_kg_m_s,
+            momentum_end_kg_m_s: self.momentum_end_kg_m_s,
+            lid_momentum_start_kg_m_s: earlier.lid_momentum_end_kg_m_s,
+            lid_momentum_end_kg_m_s: self.lid_momentum_end_kg_m_s,
+            lid_load_impulse_n_s: self.lid_load_impulse_n_s - earlier.lid_load_impulse_n_s,
+        }
+    }
+
     /// Energy put in by walls and body forces, minus dissipation, minus the change of
     /// kinetic energy: zero up to round-off.
     pub fn energy_residual_j(&self) -> f64 {
