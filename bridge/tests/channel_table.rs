@@ -25,8 +25,8 @@ fn sample() -> DaqSample {
 
 #[test]
 fn every_row_is_published_or_subscribed() {
-    let published = node::published_channels();
-    let subscribed = node::subscribed_channels();
+    let published = node::channels(Direction::Publish);
+    let subscribed = node::channels(Direction::Subscribe);
     let geometry = WireGeometry::from_scene(&Scene::default());
     let messages = daq_messages(&sample(), &geometry);
     for c in CHANNELS {

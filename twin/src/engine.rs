@@ -208,6 +208,23 @@ pub trait Engine: Send {
     fn reset(&mut self) -> Result<(), TwinError>;
 }
 
+/// One line naming the engine for logs: scene, tier and settings, e.g. "scene `small` on
+/// the particles engine (beads 336, step_s 0.000002, ...)".
+pub fn describe(engine: &dyn Engine) -> String {
+    let id = engine.identity();
+    let settings: Vec<String> = engine
+        .metadata()
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    format!(
+        "scene `{}` on the {} engine ({})",
+        id.scene,
+        id.tier,
+        settings.join(", ")
+    )
+}
+
 /// The engine for `scene`: from a checkpoint when given, else from the scene's initial
 /// state. (One tier today, the particle twin; a new tier adds its arm here.)
 pub fn build(scene: &Scene, checkpoint: Option<&Checkpoint>) -> Result<Box<dyn Engine>, TwinError> {

@@ -37,17 +37,9 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     }
     let mut engine = args.scene.engine(&scene)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;
-    let identity = engine.identity();
-    let settings: Vec<String> = engine
-        .metadata()
-        .iter()
-        .map(|(k, v)| format!("{k} {v}"))
-        .collect();
     eprintln!(
-        "scene `{}` on the {} engine ({}): {} steps of {:e} s",
-        identity.scene,
-        identity.tier,
-        settings.join(", "),
+        "{}: {} steps of {:e} s",
+        twin::engine::describe(engine.as_ref()),
         steps,
         engine.period_s()
     );

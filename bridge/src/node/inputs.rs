@@ -5,7 +5,7 @@ use std::pin::pin;
 
 use crossbeam_channel::Sender;
 use futures::StreamExt;
-use msgs::channels::{self, ChannelId, Direction, CHANNELS};
+use msgs::channels::{self, ChannelId, Direction};
 use msgs::types::{TriggerRequest, TriggerResponse};
 use ros2_client::{Name, Node, NodeLoggingHandle, Server, ServiceMapping, ServiceTypeName};
 use tokio::sync::oneshot;
@@ -14,15 +14,6 @@ use super::publish::rosout;
 use super::sim::{Command, Level, Reply};
 use crate::ros::{self, ros_err, AnySubscription};
 use crate::{wire, BridgeError};
-
-/// The channels the node subscribes to: every `Subscribe` row of the table.
-pub fn subscribed_channels() -> Vec<ChannelId> {
-    CHANNELS
-        .iter()
-        .filter(|c| c.direction == Direction::Subscribe)
-        .map(|c| c.id)
-        .collect()
-}
 
 pub struct Inputs {
     setpoints: Vec<(ChannelId, Box<dyn AnySubscription>)>,
@@ -49,7 +40,7 @@ impl Inputs {
             )
             .map_err(|e| ros_err(&full, e))
         };
-        let setpoints = subscribed_channels()
+        let setpoints = super::channels(Direction::Subscribe)
             .into_iter()
             .map(|id| Ok((id, ros::subscription(node, ns, id)?)))
             .collect::<Result<_, BridgeError>>()?;

@@ -11,15 +11,14 @@ pub mod inputs;
 pub mod publish;
 pub mod sim;
 
-pub use inputs::subscribed_channels;
-pub use publish::{published_channels, RunEnd};
+pub use publish::RunEnd;
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::{Args, ValueEnum};
-use msgs::channels::{DEFAULT_NAMESPACE, NODE_NAME};
+use msgs::channels::{ChannelId, Direction, CHANNELS, DEFAULT_NAMESPACE, NODE_NAME};
 use ros2_client::{NodeName, NodeOptions};
 
 use crate::mcap_log::{default_path, McapLog, RunInfo};
@@ -92,6 +91,16 @@ impl RunArgs {
     }
 }
 
+/// The channels the node publishes (`Publish`) or subscribes to (`Subscribe`): every row of
+/// the table with that direction. The node builds its publishers and subscriptions from it.
+pub fn channels(direction: Direction) -> Vec<ChannelId> {
+    CHANNELS
+        .iter()
+        .filter(|c| c.direction == direction)
+        .map(|c| c.id)
+        .collect()
+}
+
 /// How long the node stays up after its last sample so reliable writers can resend.
 pub const FLUSH: Duration = Duration::from_millis(300);
 
@@ -133,19 +142,11 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
         let (event_tx, event_rx) = crossbeam_channel::unbounded();
         // Through the publish loop, so that the log keeps it as it keeps every event.
-        let identity = engine.identity();
-        let settings: Vec<String> = engine
-            .metadata()
-            .iter()
-            .map(|(k, v)| format!("{k} {v}"))
-            .collect();
         let _ = event_tx.send(sim::Event::Log(
             sim::Level::Info,
             format!(
-                "scene `{}` on the {} engine ({}), DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
-                identity.scene,
-                identity.tier,
-                settings.join(", "),
+                "{}, DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
+                twin::engine::describe(engine.as_ref()),
                 scene.measure.sample_s,
                 args.pace.name(),
                 args.namespace

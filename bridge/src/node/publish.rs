@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use crossbeam_channel::{select, Receiver};
-use msgs::channels::{self, ChannelId, Direction, CHANNELS};
+use msgs::channels::{self, ChannelId, Direction};
 use msgs::types::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
 use msgs::AnyMessage;
 use ros2_client::log::LogLevel;
@@ -20,24 +20,15 @@ use crate::mcap_log::{self, McapLog};
 use crate::wire::{self, daq_messages, WireGeometry};
 use crate::{ros, BridgeError};
 
-/// The channels the node publishes: every `Publish` row of the table. `/rosout` goes out
-/// through ros2-client's own `/rosout` writer, every other one through [`Publishers`].
-pub fn published_channels() -> Vec<ChannelId> {
-    CHANNELS
-        .iter()
-        .filter(|c| c.direction == Direction::Publish)
-        .map(|c| c.id)
-        .collect()
-}
-
-/// A publisher for every published channel but `/rosout`.
+/// A publisher for every published channel but `/rosout`, which goes out through
+/// ros2-client's own `/rosout` writer.
 pub struct Publishers {
     by_channel: Vec<(ChannelId, Publisher<AnyMessage>)>,
 }
 
 impl Publishers {
     pub fn new(node: &mut Node, ns: &str) -> Result<Publishers, BridgeError> {
-        let by_channel = published_channels()
+        let by_channel = super::channels(Direction::Publish)
             .into_iter()
             .filter(|id| *id != ChannelId::Rosout)
             .map(|id| Ok((id, ros::publisher(node, ns, id)?)))
