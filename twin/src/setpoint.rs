@@ -76,7 +76,13 @@ impl fmt::Display for RefusalText<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (name, unit, value) = (self.kind.name(), self.kind.unit(), self.value);
         match self.refusal {
-            Refusal::NotFinite => write!(f, "{name} setpoint {value} is not finite"),
+            Refusal::NotFinite => {
+                let (min, max) = self.kind.range();
+                write!(
+                    f,
+                    "{name} setpoint {value} is not finite (allowed [{min}, {max}] {unit})"
+                )
+            }
             Refusal::OutOfRange { min, max } => {
                 write!(
                     f,
