@@ -6,7 +6,7 @@
 //! depend on how fast the twin runs). Before the trace's start the twin conditions the bed at
 //! the trace's first setting for `conditioning_s` of sim time; trace time `t` is then twin
 //! time `conditioning_s + (t - start)`. The twin's channels, recorded over ROS 2, are compared
-//! with the trace's per hold segment ([`compare`]) against a tolerance spec ([`spec`]).
+//! with the trace's per hold segment (`compare`) against a tolerance spec (`spec`).
 
 mod compare;
 mod plot;
@@ -53,7 +53,7 @@ pub struct HilArgs {
     /// Draw twin and trace for every channel, tolerance bands shaded, as a PNG.
     #[arg(long, value_name = "OUT.png")]
     pub plot: Option<PathBuf>,
-    /// The twin's own MCAP log of the run (default: runs/<start>_<scene>.mcap). It is a
+    /// The twin's own MCAP log of the run (default: `runs/<start>_<scene>.mcap`). It is a
     /// self-trace: `hil --trace` on it repeats the run.
     #[arg(long, value_name = "PATH")]
     pub mcap: Option<PathBuf>,

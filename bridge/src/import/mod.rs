@@ -22,7 +22,7 @@
 //! - Inputs: `setpoint/speed` (linear.x) and `setpoint/load` (fluid_pressure), one of each at
 //!   the trace start and one each time the input column changes. Rows are block means with
 //!   `time` at the block centre, so a change between rows i-1 and i happened at the block
-//!   boundary (t[i-1] + t[i]) / 2, and the trace starts at t[0] - (t[1] - t[0]) / 2 (clamped at
+//!   boundary `(t[i-1] + t[i]) / 2`, and the trace starts at `t[0] - (t[1] - t[0]) / 2` (clamped at
 //!   0), both in whole ns (rounded down). Header stamp = `log_time` = that time: the node
 //!   applies a stamped setpoint exactly at its stamp.
 //! - Metadata record `trace` (see [`trace_metadata`]) and rosbag2's `rosbag2` record.
@@ -163,7 +163,7 @@ impl Trace {
         self.values.get(&q).map(|v| v[row])
     }
 
-    /// When the first block began: t[0] - (t[1] - t[0]) / 2, at 0 at the earliest.
+    /// When the first block began: `t[0] - (t[1] - t[0]) / 2`, at 0 at the earliest.
     pub fn start_ns(&self) -> u64 {
         let (t0, t1) = (self.time_ns[0], self.time_ns[1]);
         t0.saturating_sub((t1 - t0) / 2)

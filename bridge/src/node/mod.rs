@@ -63,7 +63,7 @@ pub struct RunArgs {
     /// Benchmark hook: write `stamp_ns handoff_monotonic_ns` for every published sample.
     #[arg(long, value_name = "FILE")]
     pub handoff_log: Option<PathBuf>,
-    /// Log the run to this MCAP file (default: runs/<start, UTC>_<scene>.mcap).
+    /// Log the run to this MCAP file (default: `runs/<start, UTC>_<scene>.mcap`).
     #[arg(long, value_name = "PATH", conflicts_with = "no_log")]
     pub mcap: Option<PathBuf>,
     /// Do not log the run to MCAP.
