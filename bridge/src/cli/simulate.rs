@@ -4,26 +4,21 @@ use std::path::PathBuf;
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use twin::engine::Summary;
 
-use crate::BridgeError;
+use bridge::scene_file::SceneArgs;
+use bridge::BridgeError;
 
 #[derive(Args)]
 pub struct SimulateArgs {
-    /// Scene file (TOML); the built-in paper scene when omitted.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Simulated time to run, seconds.
     #[arg(long, default_value_t = 0.01)]
     pub sim_time: f64,
-    /// Override a scene field by its dotted path, e.g. --set drive.speed_m_s=2.8
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
     /// Write the JSON summary here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Start from a checkpoint instead of packing a new bed.
-    #[arg(long)]
-    pub load_state: Option<PathBuf>,
     /// Write a checkpoint at the end of the run.
     #[arg(long)]
     pub save_state: Option<PathBuf>,
@@ -33,21 +28,20 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
-    let scene = crate::scene_file::load_scene(args.scene.as_deref(), &args.sets)?;
+    let scene = args.scene.scene()?;
     if !(args.sim_time.is_finite() && args.sim_time > 0.0) {
         return Err(BridgeError::Usage(format!(
             "--sim-time {} must be a positive number of seconds",
             args.sim_time
         )));
     }
-    let mut twin = crate::scene_file::new_twin(&scene, args.load_state.as_deref())?;
-    let steps = (args.sim_time / twin.step_s()).round() as u64;
+    let mut engine = args.scene.engine(&scene)?;
+    let steps = (args.sim_time / engine.period_s()).round() as u64;
     eprintln!(
-        "scene `{}`: {} beads, {} steps of {:e} s",
-        scene.name,
-        twin.particle_count(),
+        "{}: {} steps of {:e} s",
+        twin::engine::describe(engine.as_ref()),
         steps,
-        twin.step_s()
+        engine.period_s()
     );
     let bar = ProgressBar::new(steps);
     bar.set_style(
@@ -69,10 +63,9 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         );
     }
     let tick = (steps / 200).max(1);
-    // Step inside the twin's pool, so no step pays for a hand-over between threads.
-    let pool = twin.thread_pool();
-    pool.install(|| for k in 0..steps {
-        if let Some(s) = twin.step() {
+    // In the engine's own context, so no step pays for a hand-over between threads.
+    engine.within(&mut |engine| for k in 0..steps {
+        if let Some(s) = engine.step() {
             if args.print_samples {
                 bar.suspend(|| {
                     println!(
@@ -95,7 +88,8 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         }
     });
     bar.finish_and_clear();
-    let summary = twin.summary();
+    let summary = engine.summary();
+    let Summary::Particles(summary) = &summary;
     eprintln!(
         "{:.3e} particle-steps/s, real-time factor {:.2e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa; overlap mean {:.4} % max {:.3} % of D",
         summary.particle_steps_per_s,
@@ -116,8 +110,7 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
     }
     if let Some(path) = &args.save_state {
-        let text = serde_json::to_string(&twin.state()).expect("state serialises");
-        std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
+        bridge::scene_file::save_checkpoint(engine.as_ref(), path)?;
     }
     Ok(())
 }

@@ -14,17 +14,14 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use crossbeam_channel::{Receiver, RecvTimeoutError};
-use msgs::cdr::{from_cdr, to_cdr};
+use msgs::cdr::to_cdr;
 use msgs::channels::{ChannelId, Qos, CHANNELS, DEFAULT_NAMESPACE};
-use msgs::types::{
-    Clock, DiagnosticArray, FluidPressure, Log, Range, RelativeHumidity, Temperature, Time,
-    TwistStamped, WrenchStamped,
-};
-use msgs::{schema, MsgsError, RosMessage};
-use ros2_client::{Name, Node, NodeName, NodeOptions, Publisher};
+use msgs::types::{Clock, Time};
+use msgs::{schema, AnyMessage, MsgsError, RosMessage};
+use ros2_client::{Name, NodeName, NodeOptions, Publisher};
 
 use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
-use crate::node::ros;
+use crate::ros;
 use crate::BridgeError;
 
 #[derive(Args, Debug)]
@@ -55,77 +52,38 @@ pub struct ReplayArgs {
     pub wait_for_subscribers: bool,
 }
 
-/// A typed publisher fed with recorded CDR bytes.
-trait Republish {
-    /// Decodes the bytes as its message type and publishes the message; `Ok(false)` when
-    /// DDS refused it.
-    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError>;
-    fn subscriptions(&self, node: &Node) -> usize;
-}
-
-impl<M: RosMessage> Republish for Publisher<M> {
-    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError> {
-        Ok(self.publish(from_cdr::<M>(cdr)?).is_ok())
-    }
-
-    fn subscriptions(&self, node: &Node) -> usize {
-        self.get_subscription_count(node)
-    }
-}
-
-/// Creates the typed publisher of a topic.
-type NewPublisher = fn(&mut Node, &Name, &Qos) -> Result<Box<dyn Republish>, BridgeError>;
-
-/// A message type replay can decode and publish.
-#[derive(Clone, Copy)]
+/// A message type replay can decode and publish: any of the channel table's ([`AnyMessage`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct ReplayType {
     name: &'static str,
-    decodes: fn(&[u8]) -> Result<(), MsgsError>,
-    publisher: NewPublisher,
 }
 
-fn decodes<M: RosMessage>(cdr: &[u8]) -> Result<(), MsgsError> {
-    from_cdr::<M>(cdr).map(drop)
-}
-
-fn publisher<M: RosMessage>(
-    node: &mut Node,
-    topic: &Name,
-    qos: &Qos,
-) -> Result<Box<dyn Republish>, BridgeError> {
-    let what = topic.to_string();
-    let ros_err = |e: &dyn std::fmt::Debug| ros::ros_err(&what, e);
-    let qos = ros::qos_profile(qos);
-    let t = node
-        .create_topic(topic, ros::type_name(M::TYPE_NAME)?, &qos)
-        .map_err(|e| ros_err(&e))?;
-    let p: Publisher<M> = node
-        .create_publisher(&t, Some(qos))
-        .map_err(|e| ros_err(&e))?;
-    Ok(Box::new(p))
-}
-
-fn replay_type<M: RosMessage>() -> ReplayType {
-    ReplayType {
-        name: M::TYPE_NAME,
-        decodes: decodes::<M>,
-        publisher: publisher::<M>,
+impl ReplayType {
+    fn decode(&self, cdr: &[u8]) -> Result<AnyMessage, MsgsError> {
+        AnyMessage::from_cdr(self.name, cdr)
     }
 }
 
 /// Every message type of the channel table.
-fn replay_types() -> [ReplayType; 9] {
-    [
-        replay_type::<TwistStamped>(),
-        replay_type::<Range>(),
-        replay_type::<WrenchStamped>(),
-        replay_type::<FluidPressure>(),
-        replay_type::<RelativeHumidity>(),
-        replay_type::<Temperature>(),
-        replay_type::<Clock>(),
-        replay_type::<DiagnosticArray>(),
-        replay_type::<Log>(),
-    ]
+fn replay_types() -> Vec<ReplayType> {
+    AnyMessage::TYPE_NAMES
+        .iter()
+        .map(|name| ReplayType { name })
+        .collect()
+}
+
+/// A track's publisher, fed with recorded CDR bytes.
+struct Republisher {
+    ty: ReplayType,
+    publisher: Publisher<AnyMessage>,
+}
+
+impl Republisher {
+    /// Decodes the bytes as the track's type and publishes the message; `Ok(false)` when
+    /// DDS refused it.
+    fn publish_cdr(&self, cdr: &[u8]) -> Result<bool, MsgsError> {
+        Ok(self.publisher.publish(self.ty.decode(cdr)?).is_ok())
+    }
 }
 
 /// One published topic: a recorded channel (maybe remapped), or the `/clock` made from the
@@ -201,10 +159,9 @@ fn clock_track() -> Track {
     Track {
         recorded: None,
         topic: Name::parse(c.topic).expect("the table's /clock is a valid name"),
-        ty: replay_types()
-            .into_iter()
-            .find(|t| t.name == Clock::TYPE_NAME)
-            .expect("Clock is a replay type"),
+        ty: ReplayType {
+            name: Clock::TYPE_NAME,
+        },
         qos: c.qos,
     }
 }
@@ -285,7 +242,7 @@ fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>,
             }
         };
         let ty = tracks[track].ty;
-        (ty.decodes)(&m.data).map_err(|e| {
+        ty.decode(&m.data).map_err(|e| {
             file_err(format!(
                 "a message on {} at log time {} s does not decode as {}: {e}",
                 c.topic,
@@ -401,15 +358,16 @@ fn with_clock(messages: Vec<Outgoing<'_>>, track: usize) -> Result<Vec<Outgoing<
 }
 
 /// How a replay went.
-struct Played {
-    published: u64,
-    failures: u64,
-    passes: u64,
-    wall_s: f64,
+#[derive(Debug, Clone)]
+pub struct Played {
+    pub published: u64,
+    pub failures: u64,
+    pub passes: u64,
+    pub wall_s: f64,
     /// How late messages went out against the schedule, worst and mean, seconds.
-    max_lag_s: f64,
-    mean_lag_s: f64,
-    interrupted: bool,
+    pub max_lag_s: f64,
+    pub mean_lag_s: f64,
+    pub interrupted: bool,
 }
 
 /// Waits `d` unless Ctrl-C comes first; true if it did.
@@ -419,7 +377,7 @@ fn interrupted_within(stop: &Receiver<()>, d: Duration) -> bool {
 
 fn play(
     plan: &Plan,
-    publishers: &[Box<dyn Republish>],
+    publishers: &[Republisher],
     rate: f64,
     repeat: bool,
     stop: &Receiver<()>,
@@ -469,9 +427,18 @@ fn play(
     })
 }
 
-pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
+/// What a replay did: `None` when Ctrl-C came before the first message.
+#[derive(Debug, Clone)]
+pub struct Replayed {
+    pub played: Option<Played>,
+    /// The log time the plan spans, s.
+    pub span_s: f64,
+}
+
+/// Checks the file and the arguments, then plays the log on ROS 2.
+pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
     let bytes = read::load(&args.file)?;
-    let plan = plan(&args.file, &bytes, &args)?;
+    let plan = plan(&args.file, &bytes, args)?;
     // The environment after the file: no DDS unless everything above was right.
     let (domain, networks) = ros::environment()?;
     let runtime = ros::runtime()?;
@@ -483,8 +450,13 @@ pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
     let publishers = plan
         .tracks
         .iter()
-        .map(|t| (t.ty.publisher)(&mut node, &t.topic, &t.qos))
-        .collect::<Result<Vec<_>, _>>()?;
+        .map(|t| {
+            Ok(Republisher {
+                ty: t.ty,
+                publisher: ros::publisher_on(&mut node, &t.topic, t.ty.name, &t.qos)?,
+            })
+        })
+        .collect::<Result<Vec<_>, BridgeError>>()?;
     let spinner = node.spinner().map_err(|e| ros::ros_err("spinner", e))?;
     runtime.spawn(spinner.spin());
     let (stop_tx, stop) = crossbeam_channel::bounded(1);
@@ -498,7 +470,10 @@ pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
 
     let mut interrupted = false;
     if args.wait_for_subscribers {
-        while !publishers.iter().all(|p| p.subscriptions(&node) > 0) {
+        while !publishers
+            .iter()
+            .all(|p| p.publisher.get_subscription_count(&node) > 0)
+        {
             if interrupted_within(&stop, Duration::from_millis(50)) {
                 interrupted = true;
                 break;
@@ -517,24 +492,10 @@ pub fn run(args: ReplayArgs) -> Result<(), BridgeError> {
     drop(node);
     drop(stop_tx);
     runtime.shutdown_timeout(Duration::from_secs(1));
-    match played {
-        None => eprintln!("sheartwin: replay stopped by Ctrl-C before the first message"),
-        Some(p) => eprintln!(
-            "sheartwin: replayed {} messages ({} publish failures) from {} in {:.3} s wall, {} pass{}{}: log span {:.3} s at rate {}, behind schedule at most {:.3} ms (mean {:.3} ms)",
-            p.published,
-            p.failures,
-            args.file.display(),
-            p.wall_s,
-            p.passes,
-            if p.passes == 1 { "" } else { "es" },
-            if p.interrupted { ", stopped by Ctrl-C" } else { "" },
-            plan.span_s(),
-            args.rate,
-            p.max_lag_s * 1e3,
-            p.mean_lag_s * 1e3
-        ),
-    }
-    Ok(())
+    Ok(Replayed {
+        played,
+        span_s: plan.span_s(),
+    })
 }
 
 #[cfg(test)]
