@@ -10,7 +10,7 @@ use bridge::mcap_log::{qos_yaml, McapLog, RunInfo};
 use bridge::node;
 use bridge::wire::{self, daq_messages, WireGeometry};
 use mcap::{MessageStream, Summary};
-use msgs::channels::{readme_table, ChannelId, Direction, Rate, CHANNELS, DEFAULT_NAMESPACE};
+use msgs::channels::{markdown_table, ChannelId, Direction, Rate, CHANNELS, DEFAULT_NAMESPACE};
 use twin::{DaqSample, Scene, SetpointKind};
 
 fn sample() -> DaqSample {
@@ -104,7 +104,7 @@ fn every_row_is_logged() {
 
 #[test]
 fn every_row_is_documented() {
-    let table = readme_table();
+    let table = markdown_table();
     for c in CHANNELS {
         let row = table
             .lines()
