@@ -7,16 +7,20 @@ cargo test --workspace --all-targets
 
 # ROS 2. The wire (schemas, hashes, CDR bytes) against the installed interfaces and rclpy.
 bash tests/ros/venv.sh
-cargo test -p sheartwin-msgs --test rclpy_wire -- --ignored
+# Every later cargo call selects the whole workspace, as the first did, so features unify the
+# same way and nothing is built twice.
+cargo test --workspace --test rclpy_wire -- --ignored
 # The DDS tests (the node against rclpy, replay, `hil` driving the node): one at a time, each alone
 # in a private network namespace with only loopback up, so no DDS traffic ever leaves the
 # machine (and tests cannot hear each other).
 for suite in ros_node hil; do
-    tests=$(cargo test -p sheartwin --test "$suite" -- --ignored --list 2>/dev/null | sed -n 's/: test$//p')
+    list=$(cargo test --workspace --test "$suite" -- --ignored --list) \
+        || { echo "could not list the DDS tests in $suite"; exit 1; }
+    tests=$(printf '%s\n' "$list" | sed -n 's/: test$//p')
     [ -n "$tests" ] || { echo "no DDS tests found in $suite"; exit 1; }
     passed=0
     for t in $tests; do
-        unshare -n -- sh -c "ip link set lo up && cargo test --offline -q -p sheartwin --test $suite -- --ignored --exact $t"
+        unshare -n -- sh -c "ip link set lo up && cargo test --offline -q --workspace --test $suite -- --ignored --exact $t"
         passed=$((passed + 1))
     done
     echo "$suite: $passed passed, 0 failed"
@@ -27,7 +31,7 @@ done
 # record, decode, the pandas example, golden file, SIGKILL and recover, export, bad input. No DDS.
 bash tests/mcap/venv.sh
 (cd tests/mcap/js && npm ci --no-audit --no-fund --loglevel=error)
-cargo build -q -p sheartwin --profile test
+cargo build -q --workspace --profile test --bins
 target_dir=$(cargo metadata -q --format-version 1 --no-deps | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
 scratch=$(mktemp -d)
 .venv-mcap/bin/python tests/mcap/check_logs.py "$target_dir/debug/sheartwin" "$scratch"

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use twin::engine::{self, CheckpointFile};
 use twin::scene::Override;
-use twin::{Checkpoint, Engine, Scene};
+use twin::{Checkpoint, Engine, Scene, Tier};
 
 use crate::BridgeError;
 
@@ -77,8 +77,9 @@ pub fn save_checkpoint(engine: &dyn Engine, path: &Path) -> Result<(), BridgeErr
     std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))
 }
 
-/// The engine of `scene`: from a checkpoint when given, else from the scene's initial state.
+/// The engine of `scene` (the reference tier): from a checkpoint when given, else from the
+/// scene's initial state.
 pub fn new_engine(scene: &Scene, state: Option<&Path>) -> Result<Box<dyn Engine>, BridgeError> {
     let checkpoint = state.map(load_checkpoint).transpose()?;
-    Ok(engine::build(scene, checkpoint.as_ref())?)
+    Ok(engine::build(scene, &Tier::Reference, checkpoint.as_ref())?)
 }

@@ -1,44 +1,87 @@
 //! The engine interface: the one contract every way of computing the twin's channels keeps.
 //!
 //! An engine is a model of the cell that advances in periods of its own (the particle twin:
-//! one time step; a surrogate: one DAQ period; a quasi-steady continuum solve: whatever it
-//! chooses) and yields a [`DaqSample`] whenever a data-acquisition period ends. It assumes
-//! no particles. The ROS 2 node, `record`, `simulate` and (through the node) `hil` are
-//! written against `dyn Engine` and nothing else, so a new tier plugs into all of them by
-//! implementing this trait and adding one arm to [`build`].
+//! one time step; the surrogate and the continuum tier: one averaging block) and yields a
+//! [`DaqSample`] whenever a data-acquisition period ends. It assumes no particles. The ROS 2
+//! node, `record`, `simulate` and (through the node) `hil` are written against `dyn Engine`
+//! and nothing else, so a new tier plugs into all of them by implementing this trait and
+//! adding one arm to [`build`].
 //!
 //! The contract:
 //!
 //! - **Time.** Sim time is [`Engine::periods`] × [`Engine::period_s`]; it starts at 0, or at
 //!   a checkpoint's time. [`Engine::step`] advances one period.
 //! - **Setpoints.** [`Engine::apply`] takes a speed or load setpoint from the next period on.
-//!   Every engine validates with [`setpoint::check`] (the provided `apply` does), so values
-//!   are refused for the same reasons everywhere and a refused setpoint changes nothing.
-//!   Stamped setpoints go through a [`SetpointQueue`]: the driver submits them on arrival
-//!   and calls [`SetpointQueue::apply_due`] before each step, so each acts exactly before
-//!   the first period that starts at or after its stamp.
+//!   Every engine validates with [`Engine::check`]: the common [`setpoint::check`], then the
+//!   engine's own [`Engine::envelope`] when it narrows the range (a surrogate's calibrated
+//!   envelope), so values are refused for the same reasons everywhere and a refused setpoint
+//!   changes nothing. An engine may still refuse a value its model cannot take
+//!   ([`Refusal::Model`]). Stamped setpoints go through a [`SetpointQueue`]: the driver
+//!   submits them on arrival and calls [`SetpointQueue::apply_due`] before each step, so each
+//!   acts exactly before the first period that starts at or after its stamp.
 //! - **Verdicts and cost.** [`Engine::warnings`] says when results are not physics (jammed,
-//!   unstable, unconverged); [`Engine::cost`] what the run has cost so far.
+//!   unstable, outside the model's regime); [`Engine::cost`] what the run has cost so far.
 //! - **Checkpoints.** [`Engine::checkpoint`] and [`Engine::restore`] carry an engine-specific
 //!   [`Payload`] inside a common [`Checkpoint`] envelope; [`Engine::reset`] goes back to the
 //!   state the engine started from.
 //!
+//! # Tiers
+//!
+//! A [`Tier`] is one engine with its settings: `reference` (the particle twin at the scene's
+//! settings), `live` (the particle twin with overrides that hold real time), `surrogate` (a
+//! reduced model calibrated from particle runs, [`crate::surrogate`]) and `continuum` (the
+//! kinetic-theory model solved quasi-steadily, [`crate::continuum::engine`]). What each
+//! channel means in each tier is the docs page "Real-time fidelity tiers".
+//!
 //! [`setpoint::check`]: crate::setpoint::check
+//! [`Refusal::Model`]: crate::setpoint::Refusal::Model
 
 use serde::{Deserialize, Serialize};
 
-use crate::measure::DaqSample;
+use crate::continuum::engine::{ContinuumCheckpoint, ContinuumEngine, ContinuumTier};
+use crate::measure::{ChannelSummary, DaqSample};
 use crate::pipeline::{RunSummary, StabilityWarning, Twin, TwinState};
-use crate::setpoint::{self, SetpointKind, SetpointQueue};
+use crate::scene::Override;
+use crate::setpoint::{self, Envelope, SetpointKind, SetpointQueue};
+use crate::surrogate::{Calibration, Surrogate, SurrogateCheckpoint};
 use crate::{Scene, TwinError};
 
 /// Which engine this is, for logs and reports.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Identity {
-    /// The fidelity tier, e.g. `particles`.
+    /// The fidelity tier: `reference`, `live`, `surrogate`, `continuum`.
     pub tier: &'static str,
+    /// The kind of state its checkpoints carry (`particles`, `surrogate`, `continuum`): the
+    /// reference and live tiers share `particles`, so a bed prepared on one starts the other.
+    pub engine: &'static str,
     /// The scene's name.
     pub scene: String,
+}
+
+/// Which tier to build, with its settings.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tier {
+    /// The particle simulation at the scene's own settings.
+    Reference,
+    /// The particle simulation with these scene overrides (the setting the study found to
+    /// hold real time).
+    Live(Vec<Override>),
+    /// The reduced model of a calibration made from particle runs of this scene.
+    Surrogate(Box<Calibration>),
+    /// The kinetic-theory model, solved quasi-steadily.
+    Continuum(Box<ContinuumTier>),
+}
+
+impl Tier {
+    /// The tier's name, as [`Identity::tier`] gives it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Tier::Reference => Twin::REFERENCE,
+            Tier::Live(_) => Twin::LIVE,
+            Tier::Surrogate(_) => Surrogate::TIER,
+            Tier::Continuum(_) => ContinuumEngine::TIER,
+        }
+    }
 }
 
 /// What a run has cost so far (since the engine was built, restored or reset).
@@ -89,7 +132,7 @@ impl Cost {
 /// A checkpoint: the common envelope and the engine's own state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
-    /// The tier that wrote it; only that tier restores it.
+    /// The engine that wrote it ([`Identity::engine`]); only that engine restores it.
     pub tier: String,
     /// The scene it was taken on (informative: the payload itself is checked against the
     /// scene it is restored on).
@@ -105,6 +148,10 @@ pub struct Checkpoint {
 pub enum Payload {
     /// The particle twin's beads and lid ([`TwinState`]).
     Particles(Box<TwinState>),
+    /// The continuum tier's setpoints, solved steady state and lid.
+    Continuum(Box<ContinuumCheckpoint>),
+    /// The surrogate's setpoints, response state, noise and generator position.
+    Surrogate(Box<SurrogateCheckpoint>),
 }
 
 /// What a checkpoint file holds: the envelope, or (files written before it existed) a bare
@@ -121,7 +168,7 @@ impl CheckpointFile {
         match self {
             CheckpointFile::Envelope(c) => c,
             CheckpointFile::Particles(state) => Checkpoint {
-                tier: Twin::TIER.to_string(),
+                tier: Twin::ENGINE.to_string(),
                 scene: String::new(),
                 time_s: f64::NAN,
                 payload: Payload::Particles(state),
@@ -136,6 +183,38 @@ impl CheckpointFile {
 #[serde(untagged)]
 pub enum Summary {
     Particles(Box<RunSummary>),
+    /// The surrogate and continuum tiers: the channels' statistics under the same keys as
+    /// [`RunSummary`]'s.
+    Model(Box<ModelSummary>),
+}
+
+impl Summary {
+    /// The warnings of the run, whatever the tier.
+    pub fn warnings(&self) -> &[String] {
+        match self {
+            Summary::Particles(s) => &s.warnings,
+            Summary::Model(s) => &s.warnings,
+        }
+    }
+}
+
+/// The statistics of a run of a tier without particles.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelSummary {
+    pub tier: &'static str,
+    /// Averaging blocks (the engine's periods) since the engine was built, restored or reset.
+    pub periods: u64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub real_time_factor: f64,
+    pub trough_speed_m_s: f64,
+    pub load_setpoint_pa: f64,
+    #[serde(flatten)]
+    pub channels: ChannelSummary,
+    /// Steady-state solves (the continuum tier: one per setpoint change).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solves: Option<u64>,
+    pub warnings: Vec<String>,
 }
 
 /// Every way of computing the twin's channels. See the module documentation for the
@@ -159,16 +238,28 @@ pub trait Engine: Send {
         self.periods() as f64 * self.period_s()
     }
 
-    /// Takes a setpoint from the next period on. Validated by [`setpoint::check`]; a refused
-    /// setpoint changes nothing. Engines implement [`Engine::apply_checked`], not this.
-    fn apply(&mut self, kind: SetpointKind, value: f64) -> Result<(), TwinError> {
-        setpoint::check(kind, value)?;
-        self.apply_checked(kind, value);
-        Ok(())
+    /// The range this engine narrows a setpoint to, inside the common one, and what it is
+    /// (a surrogate: its calibrated envelope). `None`: the common range.
+    fn envelope(&self, _kind: SetpointKind) -> Option<Envelope> {
+        None
     }
 
-    /// Takes a setpoint that passed [`setpoint::check`].
-    fn apply_checked(&mut self, kind: SetpointKind, value: f64);
+    /// Whether this engine takes `value`: the common [`setpoint::check`], then
+    /// [`Engine::envelope`] ([`setpoint::check_within`]).
+    fn check(&self, kind: SetpointKind, value: f64) -> Result<(), TwinError> {
+        setpoint::check_within(kind, value, self.envelope(kind).as_ref())
+    }
+
+    /// Takes a setpoint from the next period on. Validated by [`Engine::check`]; a refused
+    /// setpoint changes nothing. Engines implement [`Engine::apply_checked`], not this.
+    fn apply(&mut self, kind: SetpointKind, value: f64) -> Result<(), TwinError> {
+        self.check(kind, value)?;
+        self.apply_checked(kind, value)
+    }
+
+    /// Takes a setpoint that passed [`Engine::check`]; refuses (changing nothing) only a value
+    /// the engine's model cannot take (`Refusal::Model`).
+    fn apply_checked(&mut self, kind: SetpointKind, value: f64) -> Result<(), TwinError>;
 
     /// Advances one period; returns the sample of the DAQ period that ended in it, if one did.
     fn step(&mut self) -> Option<DaqSample>;
@@ -209,7 +300,7 @@ pub trait Engine: Send {
 }
 
 /// One line naming the engine for logs: scene, tier and settings, e.g. "scene `small` on
-/// the particles engine (beads 336, step_s 0.000002, ...)".
+/// the reference tier (beads 336, step_s 0.000002, ...)".
 pub fn describe(engine: &dyn Engine) -> String {
     let id = engine.identity();
     let settings: Vec<String> = engine
@@ -218,20 +309,37 @@ pub fn describe(engine: &dyn Engine) -> String {
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
     format!(
-        "scene `{}` on the {} engine ({})",
+        "scene `{}` on the {} tier ({})",
         id.scene,
         id.tier,
         settings.join(", ")
     )
 }
 
-/// The engine for `scene`: from a checkpoint when given, else from the scene's initial
-/// state. (One tier today, the particle twin; a new tier adds its arm here.)
-pub fn build(scene: &Scene, checkpoint: Option<&Checkpoint>) -> Result<Box<dyn Engine>, TwinError> {
-    match checkpoint {
-        Some(c) => Ok(Box::new(Twin::from_checkpoint(scene, c)?)),
-        None => Ok(Box::new(Twin::new(scene)?)),
+/// The engine of `tier` for `scene`: from a checkpoint when given, else from the scene's
+/// initial state. A new tier adds its arm here.
+pub fn build(
+    scene: &Scene,
+    tier: &Tier,
+    checkpoint: Option<&Checkpoint>,
+) -> Result<Box<dyn Engine>, TwinError> {
+    let particles = |scene: &Scene, name: &'static str| -> Result<Box<dyn Engine>, TwinError> {
+        let twin = match checkpoint {
+            Some(c) => Twin::from_checkpoint(scene, c)?,
+            None => Twin::new(scene)?,
+        };
+        Ok(Box::new(twin.as_tier(name)))
+    };
+    let mut engine: Box<dyn Engine> = match tier {
+        Tier::Reference => return particles(scene, Twin::REFERENCE),
+        Tier::Live(settings) => return particles(&scene.with_overrides(settings)?, Twin::LIVE),
+        Tier::Surrogate(calibration) => Box::new(Surrogate::new(scene, calibration)?),
+        Tier::Continuum(params) => Box::new(ContinuumEngine::new(scene, params)?),
+    };
+    if let Some(c) = checkpoint {
+        engine.restore(c)?;
     }
+    Ok(engine)
 }
 
 /// Steps `engine` until sim time `time_s`, applying the queued setpoints before each step

@@ -43,6 +43,10 @@ pub enum TwinError {
     /// The continuum model has no solution or was posed badly.
     #[error("continuum model: {0}")]
     Continuum(String),
+    /// A surrogate calibration that does not fit the scene, is not whole, or cannot be
+    /// fitted from its runs.
+    #[error("surrogate: {0}")]
+    Calibration(String),
 }
 
 /// A number as people read it in a message: plain for everyday magnitudes, in exponent

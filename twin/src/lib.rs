@@ -5,8 +5,10 @@
 //! No I/O, no async, no ROS: the `sheartwin` binary in `bridge/` does those.
 //!
 //! Every way of computing the twin's channels implements [`Engine`] (see [`engine`]); the
-//! particle simulation is [`Twin`].
+//! particle simulation is [`Twin`], the reduced model calibrated from it
+//! [`surrogate::Surrogate`], the kinetic-theory tier [`continuum::engine::ContinuumEngine`].
 
+mod blocks;
 pub mod continuum;
 pub mod dynamics;
 pub mod engine;
@@ -14,10 +16,12 @@ mod error;
 pub mod geometry;
 pub mod measure;
 pub mod pipeline;
+mod relax;
 pub mod scene;
 pub mod setpoint;
+pub mod surrogate;
 
-pub use engine::{Checkpoint, Engine};
+pub use engine::{Checkpoint, Engine, Tier};
 pub use error::{number, TwinError};
 pub use measure::{DaqSample, WallReading};
 pub use pipeline::{RunSummary, StabilityWarning, Twin, TwinState};

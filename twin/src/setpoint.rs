@@ -2,6 +2,11 @@
 //! and the queue that applies a stamped setpoint exactly before the first period that starts
 //! at or after its stamp, so replayed inputs act at the same step however slowly an engine
 //! runs.
+//!
+//! An engine may accept less than the common range (a surrogate: its calibrated envelope):
+//! it states an [`Envelope`], checked by [`check_within`] after the common [`check`], so a
+//! narrower range never lets through what the common check refuses. An engine may also refuse
+//! a value its model cannot take ([`Refusal::Model`], e.g. no steady state).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -54,15 +59,36 @@ impl SetpointKind {
 }
 
 /// Why a setpoint is refused.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Refusal {
     NotFinite,
     OutOfRange {
         min: f64,
         max: f64,
     },
+    /// Inside the common range, outside the engine's own ([`Envelope`]).
+    OutsideEnvelope {
+        min: f64,
+        max: f64,
+        /// What the range is, e.g. "the calibrated envelope of the surrogate tier".
+        envelope: String,
+    },
+    /// A value the engine's model cannot take, and why.
+    Model {
+        reason: String,
+    },
     /// A stamp before sim time 0.
     StampedBeforeStart,
+}
+
+/// The range an engine narrows a setpoint to, and what that range is (the refusal names it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Envelope {
+    pub min: f64,
+    pub max: f64,
+    /// What the range is, as a refusal names it: "the calibrated envelope of the surrogate
+    /// tier (calibration `paper`)".
+    pub name: String,
 }
 
 /// The sentence a refusal is reported with (node log, diagnostics, errors).
@@ -74,7 +100,8 @@ pub(crate) struct RefusalText<'a> {
 
 impl fmt::Display for RefusalText<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let (name, unit, value) = (self.kind.name(), self.kind.unit(), self.value);
+        let (name, unit) = (self.kind.name(), self.kind.unit());
+        let value = crate::number(self.value);
         match self.refusal {
             Refusal::NotFinite => {
                 let (min, max) = self.kind.range();
@@ -89,12 +116,22 @@ impl fmt::Display for RefusalText<'_> {
                     "{name} setpoint {value} {unit} is outside [{min}, {max}] {unit}"
                 )
             }
+            Refusal::OutsideEnvelope { min, max, envelope } => write!(
+                f,
+                "{name} setpoint {value} {unit} is outside [{}, {}] {unit}, {envelope}",
+                crate::number(*min),
+                crate::number(*max)
+            ),
+            Refusal::Model { reason } => {
+                write!(f, "{name} setpoint {value} {unit} refused: {reason}")
+            }
             Refusal::StampedBeforeStart => write!(f, "{name} setpoint stamped before sim time 0"),
         }
     }
 }
 
-fn refused(kind: SetpointKind, value: f64, refusal: Refusal) -> TwinError {
+/// A setpoint refused for `refusal`.
+pub fn refused(kind: SetpointKind, value: f64, refusal: Refusal) -> TwinError {
     TwinError::Setpoint {
         name: kind.field(),
         kind,
@@ -112,6 +149,27 @@ pub fn check(kind: SetpointKind, value: f64) -> Result<(), TwinError> {
         Err(refused(kind, value, Refusal::OutOfRange { min, max }))
     } else {
         Ok(())
+    }
+}
+
+/// [`check`], then (when the engine states one) the engine's own `envelope`.
+pub fn check_within(
+    kind: SetpointKind,
+    value: f64,
+    envelope: Option<&Envelope>,
+) -> Result<(), TwinError> {
+    check(kind, value)?;
+    match envelope {
+        Some(e) if value < e.min || value > e.max => Err(refused(
+            kind,
+            value,
+            Refusal::OutsideEnvelope {
+                min: e.min,
+                max: e.max,
+                envelope: e.name.clone(),
+            },
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -157,11 +215,13 @@ impl SetpointQueue {
         self.arrivals += 1;
     }
 
-    /// Checks `setpoint` now (a setpoint stamped far ahead is refused at once, not when it
-    /// falls due) and queues it for the first of `engine`'s periods at or after its stamp (the
-    /// next one if the stamp is past). Returns the sim time at which it takes effect.
+    /// Checks `setpoint` now, against the common range and `engine`'s own ([`Engine::check`]):
+    /// a setpoint stamped far ahead is refused at once, not when it falls due. Then queues it
+    /// for the first of `engine`'s periods at or after its stamp (the next one if the stamp is
+    /// past). Returns the sim time at which it takes effect.
     pub fn submit(&mut self, setpoint: Setpoint, engine: &dyn Engine) -> Result<f64, TwinError> {
         setpoint.check()?;
+        engine.check(setpoint.kind, setpoint.value)?;
         let period_s = engine.period_s();
         let due = setpoint.due_period(period_s).max(engine.periods());
         self.push(due, setpoint);
@@ -180,7 +240,7 @@ impl SetpointQueue {
     }
 
     /// Applies to `engine` every setpoint due before its next period; returns the refusals
-    /// (an engine may still refuse a value that passed [`check`]).
+    /// (an engine may still refuse a value its model cannot take, [`Refusal::Model`]).
     pub fn apply_due(&mut self, engine: &mut dyn Engine) -> Vec<TwinError> {
         self.take_due(engine.periods())
             .into_iter()
@@ -244,6 +304,34 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn an_envelope_narrows_the_range_and_never_widens_it() {
+        let envelope = Envelope {
+            min: 1.4,
+            max: 2.8,
+            name: "the calibrated envelope of the test tier".into(),
+        };
+        let within = |v: f64| check_within(SetpointKind::Speed, v, Some(&envelope));
+        assert!(within(2.0).is_ok() && within(1.4).is_ok() && within(2.8).is_ok());
+        let e = within(3.0).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "speed setpoint 3 m/s is outside [1.4, 2.8] m/s, the calibrated envelope of the test tier"
+        );
+        let wide = Envelope {
+            min: -5.0,
+            max: 50.0,
+            name: "too wide".into(),
+        };
+        let common = check(SetpointKind::Speed, 20.0).unwrap_err();
+        assert_eq!(
+            check_within(SetpointKind::Speed, 20.0, Some(&wide)).unwrap_err(),
+            common,
+            "the common check comes first"
+        );
+        assert!(check_within(SetpointKind::Speed, f64::NAN, Some(&wide)).is_err());
     }
 
     #[test]

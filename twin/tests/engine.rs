@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use twin::engine::{self, CheckpointFile, Payload};
-use twin::{Engine, Setpoint, SetpointKind, SetpointQueue, Twin, TwinError};
+use twin::{Engine, Setpoint, SetpointKind, SetpointQueue, Tier, Twin, TwinError};
 
 const SAMPLE_STEPS: u64 = 500; // small.toml: 1 ms DAQ period of 2 us steps
 
@@ -21,7 +21,7 @@ fn a_stamped_setpoint_acts_before_the_first_step_at_or_after_its_stamp() {
     by_hand.set_load(8000.0).unwrap();
     expected.extend(by_hand.advance(1500));
 
-    let mut engine = engine::build(&s, None).unwrap();
+    let mut engine = engine::build(&s, &Tier::Reference, None).unwrap();
     let mut queue = SetpointQueue::default();
     let at = |kind, value, stamp_ns| Setpoint {
         kind,
@@ -52,7 +52,7 @@ fn a_stamped_setpoint_acts_before_the_first_step_at_or_after_its_stamp() {
 #[test]
 fn refusals_are_the_same_whichever_way_a_setpoint_comes() {
     let s = scene("small.toml", &[]);
-    let mut engine = engine::build(&s, None).unwrap();
+    let mut engine = engine::build(&s, &Tier::Reference, None).unwrap();
     let mut queue = SetpointQueue::default();
     for (kind, value) in [
         (SetpointKind::Speed, f64::NAN),
@@ -97,7 +97,7 @@ fn refusals_are_the_same_whichever_way_a_setpoint_comes() {
 #[test]
 fn a_checkpoint_round_trips_through_its_envelope_and_reset_returns_to_the_start() {
     let s = scene("small.toml", &[]);
-    let mut engine = engine::build(&s, None).unwrap();
+    let mut engine = engine::build(&s, &Tier::Reference, None).unwrap();
     let first = engine.advance_to(2e-3);
     engine.apply(SetpointKind::Speed, 1.5).unwrap();
     engine.advance_to(3e-3);
@@ -110,7 +110,7 @@ fn a_checkpoint_round_trips_through_its_envelope_and_reset_returns_to_the_start(
     assert_eq!(read.into_checkpoint(), checkpoint);
 
     // Restored, it goes on at its time with its setpoint, and resets to it.
-    let mut restored = engine::build(&s, Some(&checkpoint)).unwrap();
+    let mut restored = engine::build(&s, &Tier::Reference, Some(&checkpoint)).unwrap();
     assert_eq!(restored.periods(), 3 * SAMPLE_STEPS);
     let after = restored.advance_to(5e-3);
     assert_eq!(after.len(), 2);
@@ -129,17 +129,19 @@ fn a_checkpoint_round_trips_through_its_envelope_and_reset_returns_to_the_start(
     assert_eq!(engine.advance_to(2e-3), first);
 
     // A bare particle state (checkpoints written before the envelope) still loads.
-    let Payload::Particles(state) = &checkpoint.payload;
+    let Payload::Particles(state) = &checkpoint.payload else {
+        panic!("a particle checkpoint")
+    };
     let bare: CheckpointFile =
         serde_json::from_str(&serde_json::to_string(state).unwrap()).unwrap();
-    let mut from_bare = engine::build(&s, Some(&bare.into_checkpoint())).unwrap();
+    let mut from_bare = engine::build(&s, &Tier::Reference, Some(&bare.into_checkpoint())).unwrap();
     assert_eq!(from_bare.advance_to(5e-3), after);
 }
 
 #[test]
 fn a_checkpoint_of_another_tier_or_another_bed_is_refused_and_changes_nothing() {
     let s = scene("small.toml", &[]);
-    let mut engine = engine::build(&s, None).unwrap();
+    let mut engine = engine::build(&s, &Tier::Reference, None).unwrap();
     engine.advance_to(1e-3);
     let mut other = engine.checkpoint();
     other.tier = "surrogate".into();
@@ -155,9 +157,12 @@ fn a_checkpoint_of_another_tier_or_another_bed_is_refused_and_changes_nothing() 
 #[test]
 fn identity_metadata_and_cost_describe_the_run() {
     let s = scene("small.toml", &[]);
-    let mut engine = engine::build(&s, None).unwrap();
+    let mut engine = engine::build(&s, &Tier::Reference, None).unwrap();
     let id = engine.identity();
-    assert_eq!((id.tier, id.scene.as_str()), ("particles", "small"));
+    assert_eq!(
+        (id.tier, id.engine, id.scene.as_str()),
+        ("reference", "particles", "small")
+    );
     let meta: std::collections::BTreeMap<_, _> = engine.metadata().into_iter().collect();
     let beads: f64 = meta["beads"].parse().unwrap();
     assert!(beads > 100.0, "{meta:?}");

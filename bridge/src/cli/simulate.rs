@@ -89,20 +89,23 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     });
     bar.finish_and_clear();
     let summary = engine.summary();
-    let Summary::Particles(summary) = &summary;
-    eprintln!(
-        "{:.3e} particle-steps/s, real-time factor {:.2e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa; overlap mean {:.4} % max {:.3} % of D",
-        summary.particle_steps_per_s,
-        summary.real_time_factor,
-        summary.film_thickness_m.mean * 1e3,
-        summary.normal_stress_pa.bottom.mean,
-        summary.shear_stress_pa.bottom.mean,
-        summary.normal_stress_pa.top.mean,
-        summary.shear_stress_pa.top.mean,
-        100.0 * summary.overlap.mean_fraction_of_d,
-        100.0 * summary.overlap.max_fraction_of_d
-    );
-    for w in &summary.warnings {
+    // Only the reference tier is built here so far; the other tiers' summaries are
+    // written to --json all the same.
+    if let Summary::Particles(summary) = &summary {
+        eprintln!(
+            "{:.3e} particle-steps/s, real-time factor {:.2e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa; overlap mean {:.4} % max {:.3} % of D",
+            summary.particle_steps_per_s,
+            summary.real_time_factor,
+            summary.film_thickness_m.mean * 1e3,
+            summary.normal_stress_pa.bottom.mean,
+            summary.shear_stress_pa.bottom.mean,
+            summary.normal_stress_pa.top.mean,
+            summary.shear_stress_pa.top.mean,
+            100.0 * summary.overlap.mean_fraction_of_d,
+            100.0 * summary.overlap.max_fraction_of_d
+        );
+    }
+    for w in summary.warnings() {
         eprintln!("warning: {w}");
     }
     if let Some(path) = &args.json {

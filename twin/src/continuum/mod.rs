@@ -56,6 +56,7 @@
 //! is colder, denser and carries more shear stress per unit normal stress.
 
 mod dual;
+pub mod engine;
 pub mod kinetics;
 mod solver;
 pub mod walls;
@@ -185,6 +186,18 @@ pub struct ContinuumState {
     scaled: solver::Scaled,
 }
 
+/// A solved state's solver variables, to warm-start a later solve from (kept in the continuum
+/// tier's checkpoints, so a restored run solves exactly as the original would have).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WarmStart(solver::Scaled);
+
+impl ContinuumState {
+    /// Where a later solve can start from ([`ContinuumModel::solve_from_start`]).
+    pub fn warm_start(&self) -> WarmStart {
+        WarmStart(self.scaled.clone())
+    }
+}
+
 /// The continuum model with validated parameters.
 #[derive(Debug, Clone)]
 pub struct ContinuumModel {
@@ -289,8 +302,18 @@ impl ContinuumModel {
         posing: Posing,
         previous: &ContinuumState,
     ) -> Result<ContinuumState, TwinError> {
+        self.solve_from_start(speed_m_s, posing, &previous.warm_start())
+    }
+
+    /// [`ContinuumModel::solve_from`] a kept [`WarmStart`].
+    pub fn solve_from_start(
+        &self,
+        speed_m_s: f64,
+        posing: Posing,
+        start: &WarmStart,
+    ) -> Result<ContinuumState, TwinError> {
         let case = self.case(speed_m_s, posing)?;
-        let (scaled, iterations) = solver::solve_warm(self, &case, &previous.scaled)?;
+        let (scaled, iterations) = solver::solve_warm(self, &case, &start.0)?;
         Ok(self.state(&case, scaled, iterations))
     }
 

@@ -24,7 +24,7 @@ const MAX_STEP_W: f64 = 2.0;
 const MAX_STEP_LN: f64 = 1.0;
 
 /// The solver's unknowns.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Scaled {
     pub w: Vec<f64>,
     pub ln_s: f64,

@@ -7,15 +7,19 @@
 //! positive; lid shear is the force of the beads on the lid along +x, positive.
 
 mod profiles;
+mod record;
 mod stats;
 
 pub use profiles::{ProfileReport, Profiles};
+pub use record::{ChannelRecord, ChannelSummary};
 pub use stats::BlockStats;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 use crate::dynamics::contact::{StepRecord, Wall};
+use crate::geometry::CellGeometry;
+use crate::scene::Scene;
 
 /// Normal and shear stress on one wall over one sample period: the mean of its blocks and
 /// their standard deviation.
@@ -64,15 +68,88 @@ pub struct MeterGeometry {
     pub bead_count: usize,
 }
 
-/// Per-block means of every channel.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Block {
-    stress: [[f64; 2]; 4],
-    film_thickness_m: f64,
-    speed_m_s: f64,
-    load_pa: f64,
-    solid_fraction: f64,
-    temperature_m2_s2: f64,
+impl MeterGeometry {
+    /// The geometry of `scene`'s cell holding `bead_count` beads.
+    pub fn of(scene: &Scene, bead_count: usize) -> MeterGeometry {
+        let geometry = CellGeometry::from_scene(scene);
+        MeterGeometry {
+            length_m: geometry.length_m,
+            width_m: geometry.width_m,
+            mean_radius_m: geometry.mean_radius_m,
+            annulus_path_m: scene.cell.annulus_path_m,
+            side_walls: !geometry.periodic_z,
+            bead_volume_m3: scene.bead_volume_m3(),
+            bead_count,
+        }
+    }
+
+    /// Mean solid fraction of the beads in a film of `film_thickness_m`.
+    pub fn solid_fraction(&self, film_thickness_m: f64) -> f64 {
+        self.bead_count as f64 * self.bead_volume_m3
+            / (self.length_m * self.width_m * film_thickness_m)
+    }
+
+    /// The data-acquisition sample of a period's blocks, ending at `time_s`: means over the
+    /// blocks, the spread of the wall stresses across them, section forces, and the load and
+    /// torque scaled to the whole annular lid. Every engine's samples are made here.
+    pub fn sample(&self, time_s: f64, blocks: &[BlockReading]) -> DaqSample {
+        let n = blocks.len() as f64;
+        let mean = |f: &dyn Fn(&BlockReading) -> f64| {
+            let first = f(&blocks[0]);
+            if blocks.iter().all(|b| f(b) == first) {
+                first // a setting held over the whole sample is reported exactly
+            } else {
+                blocks.iter().map(f).sum::<f64>() / n
+            }
+        };
+        let sd = |f: &dyn Fn(&BlockReading) -> f64| {
+            let m = mean(f);
+            if blocks.len() < 2 {
+                return 0.0;
+            }
+            (blocks.iter().map(|b| (f(b) - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        };
+        let reading = |w: usize| WallReading {
+            normal_pa: mean(&|b| b.stress_pa[w][0]),
+            shear_pa: mean(&|b| b.stress_pa[w][1]),
+            normal_sd_pa: sd(&|b| b.stress_pa[w][0]),
+            shear_sd_pa: sd(&|b| b.stress_pa[w][1]),
+        };
+        let bottom = reading(0);
+        let top = reading(1);
+        let section = self.length_m * self.width_m;
+        let whole_lid = self.annulus_path_m * self.width_m;
+        DaqSample {
+            time_s,
+            trough_speed_m_s: mean(&|b| b.speed_m_s),
+            load_setpoint_pa: mean(&|b| b.load_pa),
+            film_thickness_m: mean(&|b| b.film_thickness_m),
+            bottom,
+            top,
+            inner: self.side_walls.then(|| reading(2)),
+            outer: self.side_walls.then(|| reading(3)),
+            lid_normal_force_n: top.normal_pa * section,
+            lid_shear_force_n: top.shear_pa * section,
+            bottom_normal_force_n: bottom.normal_pa * section,
+            bottom_shear_force_n: bottom.shear_pa * section,
+            supporting_load_n: top.normal_pa * whole_lid,
+            frictional_torque_n_m: top.shear_pa * whole_lid * self.mean_radius_m,
+            solid_fraction: mean(&|b| b.solid_fraction),
+            granular_temperature_m2_s2: mean(&|b| b.temperature_m2_s2),
+        }
+    }
+}
+
+/// Per-block means of every channel: what a data-acquisition sample averages.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BlockReading {
+    /// `[wall][0 = normal, 1 = shear]`, walls in the order floor, lid, inner, outer.
+    pub stress_pa: [[f64; 2]; 4],
+    pub film_thickness_m: f64,
+    pub speed_m_s: f64,
+    pub load_pa: f64,
+    pub solid_fraction: f64,
+    pub temperature_m2_s2: f64,
 }
 
 /// Time series of block means over the measured part of the run (after warm-up).
@@ -132,7 +209,7 @@ pub struct Meter {
     load: Setting,
     steps_in_block: u64,
     // Current sample.
-    sample_blocks: Vec<Block>,
+    sample_blocks: Vec<BlockReading>,
     pub series: Series,
     pub profiles: Profiles,
     /// After warm-up: steps, bead-bead impacts, and the pair virial (sum of normal
@@ -212,7 +289,7 @@ impl Meter {
         Some(sample)
     }
 
-    fn close_block(&mut self, input: &MeterInput) -> Block {
+    fn close_block(&mut self, input: &MeterInput) -> BlockReading {
         let g = &self.geometry;
         let steps = self.steps_in_block as f64;
         let duration = steps * self.step_s;
@@ -234,13 +311,12 @@ impl Meter {
             film,
             g.length_m * g.width_m,
         );
-        let block = Block {
-            stress,
+        let block = BlockReading {
+            stress_pa: stress,
             film_thickness_m: film,
             speed_m_s: self.speed.mean(),
             load_pa: self.load.mean(),
-            solid_fraction: g.bead_count as f64 * g.bead_volume_m3
-                / (g.length_m * g.width_m * film),
+            solid_fraction: g.solid_fraction(film),
             temperature_m2_s2: snapshot.temperature_m2_s2,
         };
         if input.step > self.warmup_steps {
@@ -265,51 +341,6 @@ impl Meter {
     }
 
     fn close_sample(&self, time_s: f64) -> DaqSample {
-        let g = &self.geometry;
-        let blocks = &self.sample_blocks;
-        let n = blocks.len() as f64;
-        let mean = |f: &dyn Fn(&Block) -> f64| {
-            let first = f(&blocks[0]);
-            if blocks.iter().all(|b| f(b) == first) {
-                first // a setting held over the whole sample is reported exactly
-            } else {
-                blocks.iter().map(f).sum::<f64>() / n
-            }
-        };
-        let sd = |f: &dyn Fn(&Block) -> f64| {
-            let m = mean(f);
-            if blocks.len() < 2 {
-                return 0.0;
-            }
-            (blocks.iter().map(|b| (f(b) - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-        };
-        let reading = |w: usize| WallReading {
-            normal_pa: mean(&|b| b.stress[w][0]),
-            shear_pa: mean(&|b| b.stress[w][1]),
-            normal_sd_pa: sd(&|b| b.stress[w][0]),
-            shear_sd_pa: sd(&|b| b.stress[w][1]),
-        };
-        let bottom = reading(0);
-        let top = reading(1);
-        let section = g.length_m * g.width_m;
-        let whole_lid = g.annulus_path_m * g.width_m;
-        DaqSample {
-            time_s,
-            trough_speed_m_s: mean(&|b| b.speed_m_s),
-            load_setpoint_pa: mean(&|b| b.load_pa),
-            film_thickness_m: mean(&|b| b.film_thickness_m),
-            bottom,
-            top,
-            inner: g.side_walls.then(|| reading(2)),
-            outer: g.side_walls.then(|| reading(3)),
-            lid_normal_force_n: top.normal_pa * section,
-            lid_shear_force_n: top.shear_pa * section,
-            bottom_normal_force_n: bottom.normal_pa * section,
-            bottom_shear_force_n: bottom.shear_pa * section,
-            supporting_load_n: top.normal_pa * whole_lid,
-            frictional_torque_n_m: top.shear_pa * whole_lid * g.mean_radius_m,
-            solid_fraction: mean(&|b| b.solid_fraction),
-            granular_temperature_m2_s2: mean(&|b| b.temperature_m2_s2),
-        }
+        self.geometry.sample(time_s, &self.sample_blocks)
     }
 }

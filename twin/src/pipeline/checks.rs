@@ -37,6 +37,12 @@ pub enum StabilityWarning {
     LidLiftOff { height_m: f64 },
     /// No energy sink: elastic, frictionless beads sheared by walls heat without bound.
     NoEnergySink,
+    /// The continuum tier's state is below the collisional regime (the model's
+    /// `collisional = false`): kinetic theory does not describe it.
+    OutsideKineticTheory {
+        nominal_shear_rate_1_s: f64,
+        collisional_shear_rate_1_s: f64,
+    },
 }
 
 impl fmt::Display for StabilityWarning {
@@ -76,6 +82,17 @@ impl fmt::Display for StabilityWarning {
             StabilityWarning::NoEnergySink => write!(
                 f,
                 "no energy sink: elastic (e = 1), frictionless beads sheared by moving walls heat without bound"
+            ),
+            StabilityWarning::OutsideKineticTheory {
+                nominal_shear_rate_1_s,
+                collisional_shear_rate_1_s,
+            } => write!(
+                f,
+                "outside kinetic theory: U/H = {} 1/s is below the collisional regime ({} 1/s, \
+                 model.collisional_shear_rate_1_s); long-lasting contacts carry the load there, \
+                 which the continuum model does not describe",
+                crate::number(*nominal_shear_rate_1_s),
+                crate::number(*collisional_shear_rate_1_s)
             ),
         }
     }

@@ -1,4 +1,5 @@
-//! The particle twin as an [`Engine`]: one period is one time step.
+//! The particle twin as an [`Engine`]: one period is one time step. It is the `reference` tier
+//! at the scene's own settings and the `live` tier under the live overrides.
 
 use std::sync::Arc;
 
@@ -10,26 +11,37 @@ use crate::{Scene, StabilityWarning, TwinError};
 use super::{Twin, TwinState};
 
 impl Twin {
-    /// The tier name of the particle twin.
-    pub const TIER: &'static str = "particles";
+    /// The engine name of the particle twin, which its checkpoints carry.
+    pub const ENGINE: &'static str = "particles";
+    /// The tier at the scene's own settings.
+    pub const REFERENCE: &'static str = "reference";
+    /// The tier under the live overrides.
+    pub const LIVE: &'static str = "live";
 
-    /// Restores a checkpoint of this tier (see [`Twin::from_state`]).
+    /// Restores a checkpoint of this engine (see [`Twin::from_state`]).
     pub fn from_checkpoint(scene: &Scene, checkpoint: &Checkpoint) -> Result<Twin, TwinError> {
         match &checkpoint.payload {
-            Payload::Particles(state) if checkpoint.tier == Twin::TIER => {
+            Payload::Particles(state) if checkpoint.tier == Twin::ENGINE => {
                 Twin::from_state(scene, state)
             }
             _ => Err(TwinError::CheckpointTier {
                 found: checkpoint.tier.clone(),
-                engine: Twin::TIER.to_string(),
+                engine: Twin::ENGINE.to_string(),
             }),
         }
     }
 
-    /// Replaces this twin by one restored from `state`, on the same worker pool.
+    /// The same twin, reporting itself as `tier` ([`Twin::REFERENCE`] or [`Twin::LIVE`]).
+    pub fn as_tier(mut self, tier: &'static str) -> Twin {
+        self.tier = tier;
+        self
+    }
+
+    /// Replaces this twin by one restored from `state`, on the same worker pool and tier.
     fn replace_with(&mut self, state: &TwinState) -> Result<(), TwinError> {
         let mut restored = Twin::from_state(&self.scene, state)?;
         restored.pool = Arc::clone(&self.pool);
+        restored.tier = self.tier;
         *self = restored;
         Ok(())
     }
@@ -38,7 +50,8 @@ impl Twin {
 impl Engine for Twin {
     fn identity(&self) -> Identity {
         Identity {
-            tier: Twin::TIER,
+            tier: self.tier,
+            engine: Twin::ENGINE,
             scene: self.scene.name.clone(),
         }
     }
@@ -59,12 +72,11 @@ impl Engine for Twin {
         self.step_count()
     }
 
-    fn apply_checked(&mut self, kind: SetpointKind, value: f64) {
-        let applied = match kind {
+    fn apply_checked(&mut self, kind: SetpointKind, value: f64) -> Result<(), TwinError> {
+        match kind {
             SetpointKind::Speed => self.set_speed(value),
             SetpointKind::Load => self.set_load(value),
-        };
-        applied.expect("a checked setpoint is in range");
+        }
     }
 
     fn step(&mut self) -> Option<DaqSample> {
@@ -100,7 +112,7 @@ impl Engine for Twin {
 
     fn checkpoint(&self) -> Checkpoint {
         Checkpoint {
-            tier: Twin::TIER.to_string(),
+            tier: Twin::ENGINE.to_string(),
             scene: self.scene.name.clone(),
             time_s: self.time_s(),
             payload: Payload::Particles(Box::new(self.state())),
@@ -109,9 +121,10 @@ impl Engine for Twin {
 
     fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), TwinError> {
         let restored = Twin::from_checkpoint(&self.scene, checkpoint)?;
-        let pool = Arc::clone(&self.pool);
+        let (pool, tier) = (Arc::clone(&self.pool), self.tier);
         *self = restored;
         self.pool = pool;
+        self.tier = tier;
         Ok(())
     }
 

@@ -21,6 +21,7 @@ mod timing;
 pub use checks::StabilityWarning;
 pub use ledger::Ledger;
 pub use state::TwinState;
+pub(crate) use summary::unmeasured;
 pub use summary::{RunSummary, WallSummary};
 pub use timing::StageTimes;
 
@@ -61,6 +62,8 @@ pub struct Twin {
     pool: Arc<rayon::ThreadPool>,
     /// The state it was built or restored with: what a reset returns to.
     origin: Option<Arc<TwinState>>,
+    /// The tier it reports itself as (`reference`, or `live`; see [`Twin::as_tier`]).
+    tier: &'static str,
 }
 
 impl Twin {
@@ -225,15 +228,7 @@ impl Twin {
             (scene.steps_in(m.sample_s).expect("validated") / steps_per_block) as usize;
         let warmup_steps = (m.warmup_s / scene.time.step_s).round() as u64;
         let meter = Meter::new(
-            MeterGeometry {
-                length_m: geometry.length_m,
-                width_m: geometry.width_m,
-                mean_radius_m: geometry.mean_radius_m,
-                annulus_path_m: scene.cell.annulus_path_m,
-                side_walls: !geometry.periodic_z,
-                bead_volume_m3: scene.bead_volume_m3(),
-                bead_count: beads.len(),
-            },
+            MeterGeometry::of(scene, beads.len()),
             scene.time.step_s,
             steps_per_block,
             blocks_per_sample,
@@ -266,6 +261,7 @@ impl Twin {
             wall_time_s: 0.0,
             pool: Arc::new(build_pool(0).expect("the default thread pool builds")),
             origin: None,
+            tier: Twin::REFERENCE,
             beads,
         };
         twin.set_speed(scene.drive.speed_m_s).expect("validated");

@@ -3,6 +3,7 @@
 use serde::Serialize;
 
 use crate::measure::{BlockStats, ProfileReport};
+use crate::Scene;
 
 use super::{Ledger, StageTimes, Twin};
 
@@ -134,18 +135,18 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
             .warnings()
             .iter()
             .map(ToString::to_string)
-            .chain(unmeasured(twin, s.film_thickness_m.len()))
+            .chain(unmeasured(scene, twin.time_s(), s.film_thickness_m.len()))
             .collect(),
     }
 }
 
-/// A warning when the run measured nothing: its statistics are then null, not zero.
-fn unmeasured(twin: &Twin, blocks: usize) -> Option<String> {
+/// A warning when a run of any tier measured nothing: its statistics are then null, not zero.
+pub(crate) fn unmeasured(scene: &Scene, time_s: f64, blocks: usize) -> Option<String> {
     (blocks == 0).then(|| {
-        let m = &twin.scene.measure;
+        let m = &scene.measure;
         format!(
             "no measurement: the run ended at t = {} s, before warm-up (measure.warmup_s = {} s) and one averaging block (measure.block_s = {} s) were over; every statistic is null",
-            crate::number(twin.time_s()),
+            crate::number(time_s),
             crate::number(m.warmup_s),
             crate::number(m.block_s)
         )

@@ -390,6 +390,29 @@ impl Scene {
         toml::to_string(self).expect("a scene always serialises")
     }
 
+    /// Hash (16 hex digits of SHA-256) of the resolved scene without what a surrogate
+    /// calibration spans or does not depend on: the name, the seed, the drive setpoints
+    /// (the calibrated envelope spans them), the initial bed (`init`: calibration runs start
+    /// from prepared beds) and the DAQ sample period, warm-up and profile bins (a sample is a
+    /// mean of blocks, and the averaging block `measure.block_s` is kept). Two scenes with the
+    /// same hash have the same steady states, fluctuations and transients.
+    pub fn calibration_hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut physics = self.clone();
+        physics.name = String::new();
+        physics.seed = 0;
+        physics.drive = Drive::default();
+        physics.init = Init::default();
+        physics.measure = Measure {
+            block_s: self.measure.block_s,
+            ..Measure::default()
+        };
+        Sha256::digest(physics.to_toml().as_bytes())[..8]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+
     /// Applies `--set` overrides and validates the result.
     pub fn with_overrides(&self, overrides: &[Override]) -> Result<Scene, TwinError> {
         let scene = apply_overrides(self, overrides)?;
@@ -720,6 +743,10 @@ fn within(
 mod tests {
     use super::*;
 
+    fn parse(sets: &[&str]) -> Vec<Override> {
+        sets.iter().map(|t| t.parse().unwrap()).collect()
+    }
+
     #[test]
     fn default_scene_is_the_paper_cell() {
         let s = Scene::default();
@@ -732,6 +759,35 @@ mod tests {
         let s = Scene::from_toml("").unwrap();
         assert_eq!(s, Scene::default());
         assert_eq!(Scene::from_toml(&s.to_toml()).unwrap(), s);
+    }
+
+    #[test]
+    fn the_calibration_hash_ignores_setpoints_and_bookkeeping_only() {
+        let base = Scene::default();
+        let hash = base.calibration_hash();
+        assert_eq!(hash.len(), 16);
+        let same = base
+            .with_overrides(&parse(&[
+                "name=other",
+                "seed=7",
+                "drive.speed_m_s=1.4",
+                "drive.load_pa=2500",
+                "init.packing_fraction=0.45",
+                "measure.sample_s=2e-3",
+                "measure.warmup_s=0.01",
+            ]))
+            .unwrap();
+        assert_eq!(same.calibration_hash(), hash);
+        for change in [
+            "time.step_s=1e-6",
+            "measure.block_s=1e-4",
+            "beads.solid_fraction=0.58",
+            "effects.gravity=false",
+            "contact.restitution_bead=0.8",
+        ] {
+            let other = base.with_overrides(&parse(&[change])).unwrap();
+            assert_ne!(other.calibration_hash(), hash, "{change}");
+        }
     }
 
     #[test]
