@@ -11,10 +11,12 @@
 //!    [`twin::Engine`] only), the publish thread and the inputs, all built from the table;
 //! 5. the tools on top: [`record`], [`export`], [`import`], [`replay`], [`hil`].
 //!
-//! [`scene_file`] loads scenes, checkpoints and engines for all of them; [`BridgeError`] is
+//! [`scene_file`] loads scenes, checkpoints and engines for all of them, on the tier
+//! [`tiers`] chooses ([`calibrate`] makes the surrogate's calibrations); [`BridgeError`] is
 //! the crate's one error type. Library code returns errors and results; only the front end
 //! prints (the node echoes its `/rosout` log to stderr, as a node's logger does).
 
+pub mod calibrate;
 pub mod error;
 pub mod export;
 pub mod hil;
@@ -25,6 +27,7 @@ pub mod record;
 pub mod replay;
 pub mod ros;
 pub mod scene_file;
+pub mod tiers;
 pub mod wire;
 
 pub use error::BridgeError;

@@ -19,7 +19,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the particle simulation offline (no ROS) and print / write its channels.
+    /// Run the twin offline (no ROS; the particle simulation unless --tier) and print / write its channels.
     Simulate(cli::simulate::SimulateArgs),
     /// Solve the kinetic-theory continuum model of the cell.
     Continuum(cli::continuum::ContinuumArgs),
@@ -38,6 +38,8 @@ enum Command {
     /// Drive a twin over ROS 2 with a recorded trace's inputs and judge its outputs against
     /// the trace's measurements (exit 0 pass, 1 fail, 2 bad input).
     Hil(hil::HilArgs),
+    /// Calibrate the surrogate tier from particle runs of a scene (writes the calibration).
+    Calibrate(bridge::calibrate::CalibrateArgs),
     /// Publish an MCAP log on ROS 2 again, paced by its log time, with /clock (like `ros2 bag play --clock`).
     Replay(replay::ReplayArgs),
 }
@@ -85,6 +87,7 @@ fn main() {
         }),
         Some(Command::Hil(args)) => hil_run(args),
         Some(Command::Replay(args)) => replay_run(args),
+        Some(Command::Calibrate(args)) => calibrate_run(args),
         // The main job: the ROS 2 node on the default scene.
         None => run(node::RunArgs::main_job()),
     };
@@ -134,6 +137,34 @@ fn hil_run(args: hil::HilArgs) -> Result<(), BridgeError> {
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+fn calibrate_run(args: bridge::calibrate::CalibrateArgs) -> Result<(), BridgeError> {
+    let (calibration, report) = bridge::calibrate::run(&args, &|line| eprintln!("{line}"))?;
+    eprintln!(
+        "sheartwin: calibration `{}` of scene `{}` in {}: {:.0} CPU s ({:.0} s wall)",
+        calibration.name,
+        report.scene,
+        args.out.display(),
+        report.cpu_s,
+        report.wall_s
+    );
+    for c in &calibration.channels {
+        eprintln!(
+            "  {:<32} stated error {:5.1} % ({:?}, {} points)",
+            c.channel.path(),
+            100.0 * c.stated_error.relative,
+            c.stated_error.basis,
+            c.stated_error.points
+        );
+    }
+    for (channel, e) in &report.continuum_stated_error {
+        eprintln!(
+            "  continuum {channel:<22} largest error {:5.1} %",
+            100.0 * e
+        );
+    }
+    Ok(())
 }
 
 fn replay_run(args: replay::ReplayArgs) -> Result<(), BridgeError> {

@@ -8,6 +8,7 @@ use twin::{DaqSample, Engine, Scene};
 
 use crate::mcap_log::{self, McapLog, RunInfo};
 use crate::scene_file::SceneArgs;
+use crate::tiers::TierName;
 use crate::wire::{daq_messages, WireGeometry};
 use crate::BridgeError;
 
@@ -45,14 +46,15 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
         )));
     }
     let scene = args.scene.scene()?;
-    let mut engine = args.scene.engine(&scene)?;
+    let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let info = RunInfo::new(
         &scene,
         "fast",
         msgs::channels::DEFAULT_NAMESPACE,
         args.reproducible,
     )?
-    .with_engine(engine.as_ref());
+    .with_engine(engine.as_ref())
+    .with_tier(&choice);
     let recorded = record(engine.as_mut(), &scene, args.sim_time, &args.mcap, &info)?;
     if let Some(path) = &args.samples_json {
         let text = serde_json::to_string(&recorded.samples).expect("samples serialise");

@@ -5,13 +5,14 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use twin::engine::{self, CheckpointFile};
+use twin::engine::CheckpointFile;
 use twin::scene::Override;
-use twin::{Checkpoint, Engine, Scene, Tier};
+use twin::{Checkpoint, Engine, Scene};
 
+use crate::tiers::{TierArgs, TierChoice, TierName};
 use crate::BridgeError;
 
-/// `--scene`, `--set` and `--load-state`.
+/// `--scene`, `--set`, `--load-state`, `--tier` and `--calibration`.
 #[derive(Args, Debug, Clone, Default)]
 pub struct SceneArgs {
     /// Scene file (TOML); the built-in paper scene when omitted.
@@ -24,6 +25,8 @@ pub struct SceneArgs {
     /// time goes on from the checkpoint's (and the node's `reset` returns to it).
     #[arg(long, value_name = "FILE.json")]
     pub load_state: Option<PathBuf>,
+    #[command(flatten)]
+    pub tier: TierArgs,
 }
 
 impl SceneArgs {
@@ -32,9 +35,19 @@ impl SceneArgs {
         load_scene(self.scene.as_deref(), &self.sets)
     }
 
-    /// The engine of `scene`, from `--load-state` when given.
-    pub fn engine(&self, scene: &Scene) -> Result<Box<dyn Engine>, BridgeError> {
-        new_engine(scene, self.load_state.as_deref())
+    /// The engine of `scene` on `--tier` (`default` when not given), from `--load-state`
+    /// when given, and the tier chosen.
+    pub fn engine(
+        &self,
+        scene: &Scene,
+        default: TierName,
+    ) -> Result<(Box<dyn Engine>, TierChoice), BridgeError> {
+        let checkpoint = self
+            .load_state
+            .as_deref()
+            .map(load_checkpoint)
+            .transpose()?;
+        self.tier.engine(scene, default, checkpoint.as_ref())
     }
 }
 
@@ -75,11 +88,4 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, BridgeError> {
 pub fn save_checkpoint(engine: &dyn Engine, path: &Path) -> Result<(), BridgeError> {
     let text = serde_json::to_string(&engine.checkpoint()).expect("checkpoints serialise");
     std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))
-}
-
-/// The engine of `scene` (the reference tier): from a checkpoint when given, else from the
-/// scene's initial state.
-pub fn new_engine(scene: &Scene, state: Option<&Path>) -> Result<Box<dyn Engine>, BridgeError> {
-    let checkpoint = state.map(load_checkpoint).transpose()?;
-    Ok(engine::build(scene, &Tier::Reference, checkpoint.as_ref())?)
 }

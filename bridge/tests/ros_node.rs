@@ -101,14 +101,22 @@ impl Env {
         c
     }
 
+    /// The node on the small scene, on the reference tier unless `extra` names one
+    /// (`run` alone would choose with `auto`).
     fn node(&self, extra: &[&str]) -> Proc {
         let stderr = self.dir.join("node.stderr");
+        let tier: &[&str] = if extra.contains(&"--tier") {
+            &[]
+        } else {
+            &["--tier", "reference"]
+        };
         let scene = root().join("scenes/small.toml");
         let child = self
             .command(Path::new(env!("CARGO_BIN_EXE_sheartwin")))
             .arg("run")
             .arg("--scene")
             .arg(&scene)
+            .args(tier)
             .args(extra)
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr).unwrap())
@@ -829,4 +837,179 @@ fn replay_loops_at_its_rate_until_ctrl_c() {
         let wall_s = (pass[4].1 - pass[0].1) as f64 / 1e9;
         assert!((wall_s - 0.4).abs() < 0.05, "a pass took {wall_s} s");
     }
+}
+
+/// The value of `key` in a diagnostics message.
+fn diagnostic(m: &Value, key: &str) -> String {
+    m["status"][0]["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|kv| kv["key"] == key)
+        .unwrap_or_else(|| panic!("no diagnostics key {key}"))["value"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+/// Every DAQ channel of the table arrives with one message per DAQ period, none lost, for
+/// `sim_s` of sim time.
+fn assert_every_channel_at_its_rate(doc: &Value, sim_s: f64, scene: &Scene) {
+    let period_ns = (scene.measure.sample_s * 1e9).round() as i64;
+    let window = (sim_s / scene.measure.sample_s).round() as i64;
+    for c in CHANNELS
+        .iter()
+        .filter(|c| c.rate == msgs::channels::Rate::Daq && c.direction == Direction::Publish)
+    {
+        let in_window: Vec<i64> = messages(doc, &c.resolve(NS))
+            .iter()
+            .map(stamp_ns)
+            .filter(|t| *t <= window * period_ns)
+            .collect();
+        let want: Vec<i64> = (1..=window).map(|k| k * period_ns).collect();
+        assert!(
+            in_window == want,
+            "{}: {} messages in (0, {sim_s}] s, want one per DAQ period ({window})",
+            c.topic,
+            in_window.len()
+        );
+    }
+}
+
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn the_surrogate_tier_keeps_to_wall_time_and_refuses_outside_its_envelope() {
+    let env = Env::new(66);
+    let scene = small_scene();
+    let (probe, out) = env.probe(
+        "probe",
+        &[
+            "record",
+            "--resume",
+            "--until-sim",
+            "3.0",
+            "--wall-timeout",
+            "40",
+            "--setpoint",
+            "speed:2.4@1.0",
+            "--setpoint",
+            "speed:3.5@1.5",
+        ],
+    );
+    let mut node = env.node(&["--tier", "surrogate", "--paused", "--duration", "3.2"]);
+    let doc = env.finish_probe(probe, &out, Duration::from_secs(120));
+    let status = node.wait_timeout(Duration::from_secs(60));
+    assert!(status.success(), "node: {status}\n{}", node.stderr_text());
+    assert_every_channel_at_its_rate(&doc, 3.0, &scene);
+
+    // Paced to wall time: sim stamps against the probe's monotonic receive clock, from the
+    // first to the last second (discovery and the start are over by then).
+    let received: Vec<(f64, f64)> = doc["load_cell_received_monotonic_ns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r[0].as_f64().unwrap() * 1e-9, r[1].as_f64().unwrap() * 1e-9))
+        .filter(|(sim, _)| (0.5..=3.0).contains(sim))
+        .collect();
+    let (first, last) = (received.first().unwrap(), received.last().unwrap());
+    let rate = (last.0 - first.0) / (last.1 - first.1);
+    assert!(
+        (0.95..=1.05).contains(&rate),
+        "sim time ran at {rate} x wall time over {} s",
+        last.0 - first.0
+    );
+
+    // In the envelope: acts at its stamp. Outside: refused with the envelope named.
+    let speed_at = |t_ns: i64| {
+        messages(&doc, &format!("{NS}/trough/velocity"))
+            .iter()
+            .find(|m| stamp_ns(m) == t_ns)
+            .map(|m| f(&m["twist"]["linear"]["x"]))
+            .unwrap()
+    };
+    assert_eq!(speed_at(1_000_000_000), 2.0);
+    assert_eq!(speed_at(1_001_000_000), 2.4);
+    assert_eq!(speed_at(2_000_000_000), 2.4);
+    let refusals: Vec<String> = rosout_texts(&doc)
+        .into_iter()
+        .filter(|t| t.contains("refused setpoint"))
+        .collect();
+    assert_eq!(refusals.len(), 1, "{refusals:?}");
+    assert!(
+        refusals[0].contains("calibrated envelope"),
+        "{}",
+        refusals[0]
+    );
+    let last = messages(&doc, "/diagnostics").last().unwrap().clone();
+    assert_eq!(diagnostic(&last, "tier"), "surrogate");
+    assert!(
+        diagnostic(&last, "tier_stated_error").contains("shear_stress_pa.top="),
+        "{}",
+        diagnostic(&last, "tier_stated_error")
+    );
+    assert_eq!(diagnostic(&last, "behind_real_time"), "");
+}
+
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn auto_states_its_choice_and_every_tier_publishes_the_table() {
+    let env = Env::new(67);
+    let scene = small_scene();
+    // `run` without --tier: auto.
+    let (probe, out) = env.probe("auto", &["record", "--resume", "--until-sim", "1.2"]);
+    let mut node = env.node(&["--tier", "auto", "--paused", "--duration", "1.3"]);
+    let doc = env.finish_probe(probe, &out, Duration::from_secs(120));
+    let status = node.wait_timeout(Duration::from_secs(60));
+    assert!(status.success(), "node: {status}\n{}", node.stderr_text());
+    let stderr = node.stderr_text();
+    let start = stderr
+        .lines()
+        .find(|l| l.contains("chosen by auto"))
+        .unwrap_or_else(|| panic!("no start line naming auto's choice:\n{stderr}"));
+    let last = messages(&doc, "/diagnostics").last().unwrap().clone();
+    let tier = diagnostic(&last, "tier");
+    assert!(
+        start.contains(&format!("tier {tier} (")),
+        "{start} vs {tier}"
+    );
+    assert_eq!(diagnostic(&last, "tier_asked"), "auto");
+    assert_every_channel_at_its_rate(&doc, 1.2, &scene);
+    drop(node);
+
+    // The continuum tier, flat out: the same channels, and the same refusals.
+    let (probe, out) = env.probe(
+        "continuum",
+        &[
+            "record",
+            "--resume",
+            "--until-sim",
+            "0.05",
+            "--setpoint",
+            "speed:-1@0",
+            "--setpoint",
+            "speed:1.4@0.02",
+        ],
+    );
+    let mut node = env.node(&[
+        "--tier",
+        "continuum",
+        "--paused",
+        "--pace",
+        "fast",
+        "--duration",
+        "0.06",
+    ]);
+    let doc = env.finish_probe(probe, &out, Duration::from_secs(120));
+    let status = node.wait_timeout(Duration::from_secs(60));
+    assert!(status.success(), "node: {status}\n{}", node.stderr_text());
+    assert_every_channel_at_its_rate(&doc, 0.05, &scene);
+    let refusals: Vec<String> = rosout_texts(&doc)
+        .into_iter()
+        .filter(|t| t.contains("refused setpoint"))
+        .collect();
+    assert_eq!(refusals.len(), 1, "{refusals:?}");
+    let last = messages(&doc, "/diagnostics").last().unwrap().clone();
+    assert_eq!(diagnostic(&last, "tier"), "continuum");
+    let film = messages(&doc, &format!("{NS}/film/thickness"));
+    assert!(film.iter().all(|m| f(&m["range"]) > 0.0));
 }

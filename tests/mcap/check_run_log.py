@@ -23,6 +23,11 @@ with open(path, "rb") as f:
 count = Counter(t for t, _, _ in msgs)
 assert summary.statistics.message_count == len(msgs)
 assert meta["sheartwin"]["pace"] == "fast" and meta["rosbag2"]["ROS_DISTRO"] == "kilted"
+# `run` without --tier chooses with auto, and the log says what it chose and what it states.
+run_meta = meta["sheartwin"]
+assert run_meta["tier_asked"] == "auto", run_meta
+assert run_meta["tier"] == run_meta["engine"] in ("reference", "live", "surrogate", "continuum"), run_meta
+assert "tier_real_time_factor" in run_meta and "tier_stated_error" in run_meta, run_meta
 assert count["/clock"] == 40, count
 for t in ["trough/velocity", "lid/load_cell", "film/thickness", "bulk/solid_fraction"]:
     assert count[f"{NS}/{t}"] == 40, (t, count)

@@ -1,4 +1,5 @@
-//! `sheartwin simulate`: an offline run of the particle simulation (no ROS).
+//! `sheartwin simulate`: an offline run of any tier (no ROS), the particle simulation by
+//! default.
 
 use std::path::PathBuf;
 
@@ -7,6 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use twin::engine::Summary;
 
 use bridge::scene_file::SceneArgs;
+use bridge::tiers::TierName;
 use bridge::BridgeError;
 
 #[derive(Args)]
@@ -35,11 +37,12 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             args.sim_time
         )));
     }
-    let mut engine = args.scene.engine(&scene)?;
+    let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;
     eprintln!(
-        "{}: {} steps of {:e} s",
+        "{}; {}: {} periods of {:e} s",
         twin::engine::describe(engine.as_ref()),
+        choice.describe(),
         steps,
         engine.period_s()
     );
@@ -89,10 +92,9 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     });
     bar.finish_and_clear();
     let summary = engine.summary();
-    // Only the reference tier is built here so far; the other tiers' summaries are
-    // written to --json all the same.
-    if let Summary::Particles(summary) = &summary {
-        eprintln!(
+    match &summary {
+        Summary::Particles(summary) => {
+            eprintln!(
             "{:.3e} particle-steps/s, real-time factor {:.2e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa; overlap mean {:.4} % max {:.3} % of D",
             summary.particle_steps_per_s,
             summary.real_time_factor,
@@ -104,6 +106,19 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             100.0 * summary.overlap.mean_fraction_of_d,
             100.0 * summary.overlap.max_fraction_of_d
         );
+        }
+        Summary::Model(summary) => {
+            let c = &summary.channels;
+            eprintln!(
+                "real-time factor {:.3e}; film {:.4} mm; stresses bottom {:.0}/{:.0} Pa, lid {:.0}/{:.0} Pa",
+                summary.real_time_factor,
+                c.film_thickness_m.mean * 1e3,
+                c.normal_stress_pa.bottom.mean,
+                c.shear_stress_pa.bottom.mean,
+                c.normal_stress_pa.top.mean,
+                c.shear_stress_pa.top.mean
+            );
+        }
     }
     for w in summary.warnings() {
         eprintln!("warning: {w}");

@@ -22,7 +22,8 @@ use msgs::channels::DEFAULT_NAMESPACE;
 use serde::Serialize;
 use twin::{Scene, SetpointKind};
 
-use crate::scene_file::{load_scene, new_engine, parse_overrides, SceneArgs};
+use crate::scene_file::{load_scene, parse_overrides, SceneArgs};
+use crate::tiers::TierName;
 use crate::BridgeError;
 use compare::Comparison;
 use spec::Tolerance;
@@ -92,6 +93,10 @@ pub struct Report {
     trace_kind: &'static str,
     scene: String,
     scene_source: String,
+    /// The twin's tier (`--tier`, the reference by default); absent when an earlier run's
+    /// log was judged.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tier: Option<&'static str>,
     tolerance: String,
     /// The twin's run log: the one written (`--mcap`) or judged (`--compare-log`).
     twin_log: Option<String>,
@@ -214,6 +219,7 @@ fn on_trace_clock(
 fn run_twin(
     args: &HilArgs,
     scene: &Scene,
+    tier: &str,
     inputs: &[InputRow],
     duration_s: f64,
 ) -> Result<(BTreeMap<Quantity, Series>, f64), BridgeError> {
@@ -239,6 +245,8 @@ fn run_twin(
             .collect(),
         mcap: args.mcap.clone(),
         load_state: args.scene.load_state.clone(),
+        tier: tier.to_string(),
+        calibration: args.scene.tier.calibration.clone(),
     };
     let record = rig::drive(&plan);
     let _ = std::fs::remove_file(&scene_file);
@@ -291,15 +299,20 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
             "--condition-s {conditioning_s}: must be in [0, 100] s"
         )));
     }
-    // A checkpoint is checked against the scene here, before any DDS starts.
-    let start_time_s = match &args.scene.load_state {
-        Some(p) => new_engine(&scene, Some(p))?.time_s(),
-        None => 0.0,
-    };
+    // A checkpoint, and a tier other than the reference, are checked against the scene
+    // here, before any DDS starts (the reference's bed is packed once, by the node).
+    let asked = args.scene.tier.tier.unwrap_or(TierName::Reference);
+    let (start_time_s, tier) =
+        if args.scene.load_state.is_some() || (earlier.is_none() && asked != TierName::Reference) {
+            let (engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
+            (engine.time_s(), choice.name())
+        } else {
+            (0.0, TierName::Reference.name())
+        };
     let inputs = setpoint_plan(&trace, start_time_s, conditioning_s);
     let duration_s = conditioning_s + (trace.end_s - trace.start_s);
     note(&format!(
-        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, conditioning {conditioning_s} s, tolerance {}",
+        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, tier {tier}, conditioning {conditioning_s} s, tolerance {}",
         args.trace.display(),
         if trace.is_run_log { "a run log" } else { "imported" },
         trace.segments().len(),
@@ -310,7 +323,7 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
     let (twin, wall_s) = match earlier {
         Some(t) => (t.series, None),
         None => {
-            let (series, wall_s) = run_twin(args, &scene, &inputs, duration_s)?;
+            let (series, wall_s) = run_twin(args, &scene, tier, &inputs, duration_s)?;
             (series, Some(wall_s))
         }
     };
@@ -336,6 +349,7 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
         },
         scene: scene.name.clone(),
         scene_source,
+        tier: wall_s.is_some().then_some(tier),
         tolerance: tolerance.source.clone(),
         twin_log: args
             .compare_log

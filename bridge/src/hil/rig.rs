@@ -38,6 +38,9 @@ pub struct RigPlan {
     pub mcap: Option<PathBuf>,
     /// A checkpoint to start from.
     pub load_state: Option<PathBuf>,
+    /// The node's tier, and the surrogate's calibration file when one is given.
+    pub tier: String,
+    pub calibration: Option<PathBuf>,
 }
 
 /// What the controller recorded.
@@ -145,11 +148,14 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         let exe = std::env::current_exe()
             .map_err(|e| BridgeError::Node(format!("the own executable to start: {e}")))?;
         let mut command = Command::new(exe);
+        // Paced to wall time, as the rig runs: a tier faster than real time would otherwise
+        // outrun this controller's subscriptions (samples lost), and a slower one is not
+        // held back by pacing at all.
         command
             .arg("run")
             .arg("--scene")
             .arg(&plan.scene_file)
-            .args(["--paused", "--pace", "fast", "--namespace", ns])
+            .args(["--paused", "--pace", "realtime", "--namespace", ns])
             .arg("--duration")
             .arg(format!("{:?}", plan.duration_s))
             .stdin(Stdio::null());
@@ -158,6 +164,10 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         }
         if let Some(p) = &plan.load_state {
             command.arg("--load-state").arg(p);
+        }
+        command.args(["--tier", &plan.tier]);
+        if let Some(p) = &plan.calibration {
+            command.arg("--calibration").arg(p);
         }
         // The node ends with the controller, however the controller ends (SIGTERM, SIGKILL):
         // SIGINT, so that it still finishes its MCAP log.

@@ -33,6 +33,7 @@ use msgs::channels::{ChannelId, Durability, Qos, Reliability, CHANNELS};
 use msgs::schema;
 use serde::Serialize;
 
+use crate::tiers::TierChoice;
 use crate::wire::DaqMessages;
 use crate::BridgeError;
 
@@ -70,6 +71,10 @@ pub struct RunInfo {
     /// The engine's tier and settings ([`twin::Engine::identity`], [`twin::Engine::metadata`]),
     /// stored as `engine` and `engine.<key>`; see [`RunInfo::with_engine`].
     pub engine: Option<(String, Vec<(String, String)>)>,
+    /// How the tier was chosen and what it states (`tier`, `tier_asked`,
+    /// `tier_real_time_factor`, `tier_stated_error`, `tier_error_basis`); see
+    /// [`RunInfo::with_tier`].
+    pub tier: Vec<(String, String)>,
     /// Reproducible mode: version, start time and host pinned and `publish_time` = `log_time`,
     /// so that the same run gives the same bytes (golden files).
     pub reproducible: bool,
@@ -100,6 +105,7 @@ impl RunInfo {
             pace: pace.to_string(),
             namespace: namespace.to_string(),
             engine: None,
+            tier: Vec::new(),
             reproducible,
         })
     }
@@ -112,6 +118,12 @@ impl RunInfo {
             .map(|(k, v)| (k.to_string(), v))
             .collect();
         self.engine = Some((engine.identity().tier.to_string(), settings));
+        self
+    }
+
+    /// The run's tier was chosen so: [`TierChoice::metadata`] goes into the record.
+    pub fn with_tier(mut self, choice: &TierChoice) -> RunInfo {
+        self.tier = choice.metadata();
         self
     }
 
@@ -150,6 +162,7 @@ impl RunInfo {
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .chain(engine)
+            .chain(self.tier.iter().cloned())
             .collect()
     }
 }

@@ -24,6 +24,7 @@ use ros2_client::{NodeName, NodeOptions};
 use crate::mcap_log::{default_path, McapLog, RunInfo};
 use crate::ros::{self, ros_err};
 use crate::scene_file::SceneArgs;
+use crate::tiers::TierName;
 use crate::wire::WireGeometry;
 use crate::BridgeError;
 
@@ -117,12 +118,13 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
     let scene = args.scene.scene()?;
-    let engine = args.scene.engine(&scene)?;
+    let (engine, choice) = args.scene.engine(&scene, TierName::Auto)?;
     let mcap = if args.no_log {
         None
     } else {
         let info = RunInfo::new(&scene, args.pace.name(), &args.namespace, false)?
-            .with_engine(engine.as_ref());
+            .with_engine(engine.as_ref())
+            .with_tier(&choice);
         let path = args.mcap.clone().unwrap_or_else(|| default_path(&info));
         Some(Arc::new(Mutex::new(McapLog::create(&path, &info)?)))
     };
@@ -145,8 +147,9 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         let _ = event_tx.send(sim::Event::Log(
             sim::Level::Info,
             format!(
-                "{}, DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
+                "{}; {}, DAQ every {} s, pace {}, ROS_DOMAIN_ID {domain}, namespace {}",
                 twin::engine::describe(engine.as_ref()),
+                choice.describe(),
                 scene.measure.sample_s,
                 args.pace.name(),
                 args.namespace
@@ -158,6 +161,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             geometry: WireGeometry::from_scene(&scene),
             hardware_id: node.fully_qualified_name(),
             pace: args.pace.name(),
+            tier: choice.metadata(),
             handoff_log: args.handoff_log.clone(),
             mcap,
         };
@@ -165,6 +169,8 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             pace: args.pace,
             duration_s: args.duration,
             start_paused: args.paused,
+            tier: choice.name(),
+            keeps_up: choice.keeps_up.clone(),
         };
         let channels = sim::Channels {
             commands: command_rx,

@@ -103,6 +103,9 @@ pub struct PublishLoop {
     pub geometry: WireGeometry,
     pub hardware_id: String,
     pub pace: &'static str,
+    /// The tier and what it states ([`crate::tiers::TierChoice::metadata`]), for
+    /// `/diagnostics`.
+    pub tier: Vec<(String, String)>,
     /// Benchmark hook: one line `stamp_ns handed_monotonic_ns` per published sample.
     pub handoff_log: Option<PathBuf>,
     pub mcap: Option<SharedLog>,
@@ -184,6 +187,7 @@ impl PublishLoop {
                         &stats,
                         &self.hardware_id,
                         self.pace,
+                        &self.tier,
                         failures,
                         stats.refused > last_refused,
                     );
@@ -230,6 +234,7 @@ fn diagnostics(
     s: &Stats,
     hardware_id: &str,
     pace: &str,
+    tier: &[(String, String)],
     publish_failures: u64,
     newly_refused: bool,
 ) -> DiagnosticArray {
@@ -237,9 +242,12 @@ fn diagnostics(
         key: key.to_string(),
         value,
     };
-    let warn = !s.warnings.is_empty() || newly_refused;
+    let tier_values = tier.iter().map(|(k, v)| kv(k, v.clone()));
+    let warn = !s.warnings.is_empty() || newly_refused || s.behind.is_some();
     let message = if !s.warnings.is_empty() {
         format!("stability warning: {}", s.warnings.join("; "))
+    } else if let Some(behind) = &s.behind {
+        behind.clone()
     } else if newly_refused {
         format!(
             "refused setpoint: {}",
@@ -277,7 +285,11 @@ fn diagnostics(
                 kv("dropped_samples", s.dropped_samples.to_string()),
                 kv("publish_failures", publish_failures.to_string()),
                 kv("stability_warnings", s.warnings.join("; ")),
-            ],
+                kv("behind_real_time", s.behind.clone().unwrap_or_default()),
+            ]
+            .into_iter()
+            .chain(tier_values)
+            .collect(),
         }],
     }
 }

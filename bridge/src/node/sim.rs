@@ -58,6 +58,9 @@ pub struct Stats {
     pub dropped_samples: u64,
     pub warnings: Vec<String>,
     pub paused: bool,
+    /// Pacing to real time and below [`BEHIND`] x real time over the report period: what
+    /// to say (the tier, and the tier that would keep up).
+    pub behind: Option<String>,
 }
 
 /// From the simulation to the ROS side; rare, so never dropped (unbounded channel).
@@ -84,6 +87,8 @@ pub enum Event {
 /// Samples that queue while the ROS side is busy; past this they are dropped and counted.
 pub const HANDOFF_CAPACITY: usize = 4096;
 const STATS_PERIOD: Duration = Duration::from_secs(1);
+/// Below this real-time factor over a report period a paced run is behind (WARN).
+pub const BEHIND: f64 = 0.95;
 /// Falling this far behind wall time restarts pacing instead of rushing to catch up.
 const MAX_LAG: Duration = Duration::from_millis(100);
 
@@ -91,6 +96,10 @@ pub struct SimConfig {
     pub pace: Pace,
     pub duration_s: Option<f64>,
     pub start_paused: bool,
+    /// The engine's tier, and the most accurate tier that holds real time (name, measured
+    /// real-time factor) when this one does not, for the "behind" warning.
+    pub tier: &'static str,
+    pub keeps_up: Option<(String, f64)>,
 }
 
 pub struct Channels {
@@ -121,6 +130,8 @@ struct Sim {
     /// Report window: wall instant, sim time and cost at its start.
     window: (Instant, f64, Cost),
     reported: HashSet<Discriminant<StabilityWarning>>,
+    /// Whether the last report period was behind real time (logged when it starts).
+    behind: bool,
     run_started: Instant,
     /// The run's cost before the engine's latest (re)start, and the engine's cost then.
     cost_before: Cost,
@@ -145,6 +156,7 @@ pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
         last_refusal: None,
         dropped: 0,
         reported: HashSet::new(),
+        behind: false,
         run_started: now,
         cost_before: Cost::default(),
         stretch_start: engine.cost(),
@@ -356,6 +368,20 @@ impl Sim {
         self.last_refusal = Some(reason);
     }
 
+    fn behind_text(&self, real_time_factor: f64) -> String {
+        let hint = match &self.config.keeps_up {
+            Some((tier, rtf)) => format!(
+                "the {tier} tier would keep up ({} x real time on the tier table's machine)",
+                twin::number(*rtf)
+            ),
+            None => "no other tier is measured to keep up on this scene".to_string(),
+        };
+        format!(
+            "behind real time: {real_time_factor:.3} x on the {} tier; {hint}",
+            self.config.tier
+        )
+    }
+
     fn log(&self, level: Level, text: String) {
         let _ = self.io.events.send(Event::Log(level, text));
     }
@@ -372,9 +398,17 @@ impl Sim {
         }
         self.reported = kinds;
         let cost = engine.cost();
+        let real_time_factor = (engine.time_s() - sim0) / wall_s;
+        let behind =
+            (self.config.pace == Pace::Realtime && !self.paused && real_time_factor < BEHIND)
+                .then(|| self.behind_text(real_time_factor));
+        if let (Some(text), false) = (&behind, self.behind) {
+            self.log(Level::Warn, text.clone());
+        }
+        self.behind = behind.is_some();
         let stats = Stats {
             time_s: engine.time_s(),
-            real_time_factor: (engine.time_s() - sim0) / wall_s,
+            real_time_factor,
             particle_steps_per_s: cost.since(&cost0).particle_steps.map(|n| n / wall_s),
             received: self.received,
             refused: self.refused,
@@ -382,6 +416,7 @@ impl Sim {
             dropped_samples: self.dropped,
             warnings: warnings.iter().map(|w| w.to_string()).collect(),
             paused: self.paused,
+            behind,
         };
         self.window = (Instant::now(), engine.time_s(), cost);
         let _ = self.io.events.send(Event::Stats(stats));
