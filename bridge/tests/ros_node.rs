@@ -880,7 +880,6 @@ fn assert_every_channel_at_its_rate(doc: &Value, sim_s: f64, scene: &Scene) {
 #[ignore = "DDS: run by tests/run.sh inside unshare -n"]
 fn the_surrogate_tier_keeps_to_wall_time_and_refuses_outside_its_envelope() {
     let env = Env::new(66);
-    let scene = small_scene();
     let (probe, out) = env.probe(
         "probe",
         &[
@@ -894,13 +893,33 @@ fn the_surrogate_tier_keeps_to_wall_time_and_refuses_outside_its_envelope() {
             "speed:2.4@1.0",
             "--setpoint",
             "speed:3.5@1.5",
+            // Three seconds of every channel at 1 kHz is more than a Python subscriber keeps
+            // up with on two shared cores: the channels that this test reads.
+            "--topic",
+            "/sheartwin/trough/velocity",
+            "--topic",
+            "/sheartwin/lid/load_cell",
+            "--topic",
+            "/clock",
+            "--topic",
+            "/diagnostics",
+            "--topic",
+            "/rosout",
         ],
     );
     let mut node = env.node(&["--tier", "surrogate", "--paused", "--duration", "3.2"]);
     let doc = env.finish_probe(probe, &out, Duration::from_secs(120));
     let status = node.wait_timeout(Duration::from_secs(60));
     assert!(status.success(), "node: {status}\n{}", node.stderr_text());
-    assert_every_channel_at_its_rate(&doc, 3.0, &scene);
+    for topic in ["trough/velocity", "lid/load_cell"] {
+        let stamps: Vec<i64> = messages(&doc, &format!("{NS}/{topic}"))
+            .iter()
+            .map(stamp_ns)
+            .filter(|t| *t <= 3_000_000_000)
+            .collect();
+        let want: Vec<i64> = (1..=3000).map(|k| k * 1_000_000).collect();
+        assert!(stamps == want, "{topic}: {} of 3000 samples", stamps.len());
+    }
 
     // Paced to wall time: sim stamps against the probe's monotonic receive clock, from the
     // first to the last second (discovery and the start are over by then).

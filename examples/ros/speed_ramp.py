@@ -27,7 +27,7 @@ def stamp_s(header):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--namespace", default="/sheartwin")
-    ap.add_argument("--speeds", default="0.5,1.0,2.0", help="m/s, comma separated")
+    ap.add_argument("--speeds", default="1.5,2.0,2.5", help="m/s, comma separated")
     ap.add_argument("--hold-s", type=float, default=0.02, help="sim seconds per speed")
     ap.add_argument("--wall-timeout", type=float, default=600.0)
     args = ap.parse_args()

@@ -86,12 +86,14 @@ def stamp(t_s):
 
 def record(args):
     node = rclpy.create_node("sheartwin_probe")
-    msgs = {n: [] for n in topic_names()}
+    # --topic: only these (a Python subscriber keeps up with a few 1 kHz topics, not all).
+    names = args.topic or topic_names()
+    msgs = {n: [] for n in names}
     latest = {"clock_ns": None}
     # Receive times of the load cell on the monotonic clock, for the publish-path benchmark.
     received = []
 
-    for name in topic_names():
+    for name in names:
         def callback(m, name=name):
             if name == f"{NS}/lid/load_cell":
                 received.append([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
@@ -106,7 +108,7 @@ def record(args):
         sim_node = rclpy.create_node("sheartwin_sim_time_probe",
                                      parameter_overrides=[Parameter("use_sim_time", value=True)])
     print("ready", flush=True)
-    publishers = wait_for_publishers(node, topic_names(), args.discovery_timeout)
+    publishers = wait_for_publishers(node, names, args.discovery_timeout)
     # Discovery is not symmetric in time: give the node a moment to match our readers too.
     settle = time.monotonic() + 1.0
     while time.monotonic() < settle:
