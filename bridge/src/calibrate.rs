@@ -139,6 +139,9 @@ pub fn run(
     args: &CalibrateArgs,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Calibration, CalibrationReport), BridgeError> {
+    let mut outputs = vec![("--out", args.out.as_path())];
+    outputs.extend(args.report.as_deref().map(|p| ("--report", p)));
+    crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     for (name, v) in [
         ("--warmup-s", args.warmup_s),

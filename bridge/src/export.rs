@@ -47,6 +47,10 @@ const LOAD_SETPOINT_RANGE_PA: (f64, f64) = (1.0, 100_000.0);
 
 /// Exports as the arguments say; returns the files written.
 pub fn run(args: &ExportArgs) -> Result<Vec<PathBuf>, BridgeError> {
+    // The directory itself is created; the directory it goes in must exist.
+    if !args.csv.is_dir() {
+        crate::outputs::check(&[("--csv", &args.csv)], &[("FILE", &args.file)])?;
+    }
     export(&args.file, &args.csv, args.wide)
 }
 

@@ -23,6 +23,7 @@ pub mod hil;
 pub mod import;
 pub mod mcap_log;
 pub mod node;
+pub mod outputs;
 pub mod record;
 pub mod replay;
 pub mod ros;

@@ -45,6 +45,9 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
             args.sim_time
         )));
     }
+    let mut outputs = vec![("--mcap", args.mcap.as_path())];
+    outputs.extend(args.samples_json.as_deref().map(|p| ("--samples-json", p)));
+    crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let info = RunInfo::new(

@@ -30,6 +30,18 @@ pub struct SceneArgs {
 }
 
 impl SceneArgs {
+    /// The files it reads, for [`crate::outputs::check`].
+    pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
+        [
+            ("--scene", self.scene.as_deref()),
+            ("--load-state", self.load_state.as_deref()),
+            ("--calibration", self.tier.calibration.as_deref()),
+        ]
+        .into_iter()
+        .filter_map(|(flag, p)| p.map(|p| (flag, p)))
+        .collect()
+    }
+
     /// The scene: `--scene` (or the default) with the `--set` overrides.
     pub fn scene(&self) -> Result<Scene, BridgeError> {
         load_scene(self.scene.as_deref(), &self.sets)

@@ -37,6 +37,14 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             args.sim_time
         )));
     }
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--json", args.json.as_deref()),
+        ("--save-state", args.save_state.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
+    .collect();
+    bridge::outputs::check(&outputs, &args.scene.inputs())?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;
     eprintln!(

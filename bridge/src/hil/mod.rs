@@ -265,6 +265,19 @@ fn run_twin(
 /// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
 /// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
 pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--report", args.report.as_deref()),
+        ("--plot", args.plot.as_deref()),
+        ("--mcap", args.mcap.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
+    .collect();
+    let mut inputs = args.scene.inputs();
+    inputs.push(("--trace", args.trace.as_path()));
+    inputs.extend(args.tolerance.as_deref().map(|p| ("--tolerance", p)));
+    inputs.extend(args.compare_log.as_deref().map(|p| ("--compare-log", p)));
+    crate::outputs::check(&outputs, &inputs)?;
     let trace = Trace::read(&args.trace)?;
     let tolerance = match &args.tolerance {
         Some(p) => Tolerance::read(p)?,

@@ -313,9 +313,6 @@ impl McapLog {
         records: Vec<(&str, BTreeMap<String, String>)>,
         reproducible: bool,
     ) -> Result<McapLog, BridgeError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| BridgeError::io(dir, e))?;
-        }
         let file = File::create(path).map_err(|e| BridgeError::io(path, e))?;
         McapLog::new(BufWriter::new(file), path, namespace, records, reproducible)
     }

@@ -22,6 +22,7 @@ pub struct Recovered {
 
 /// Rewrites `input` into `out`.
 pub fn recover(input: &Path, out: &Path) -> Result<Recovered, BridgeError> {
+    crate::outputs::check(&[("--out", out)], &[("the damaged log", input)])?;
     if input == out {
         return Err(BridgeError::Usage(
             "recover: --out must differ from the input file".into(),

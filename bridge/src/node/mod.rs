@@ -13,7 +13,7 @@ pub mod sim;
 
 pub use publish::RunEnd;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -117,6 +117,14 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--mcap", args.mcap.as_deref()),
+        ("--handoff-log", args.handoff_log.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
+    .collect();
+    crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (engine, choice) = args.scene.engine(&scene, TierName::Auto)?;
     let mcap = if args.no_log {
@@ -125,7 +133,15 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         let info = RunInfo::new(&scene, args.pace.name(), &args.namespace, false)?
             .with_engine(engine.as_ref())
             .with_tier(&choice);
-        let path = args.mcap.clone().unwrap_or_else(|| default_path(&info));
+        let path = match &args.mcap {
+            Some(p) => p.clone(),
+            None => {
+                // The default directory is the one output made for the user.
+                std::fs::create_dir_all("runs")
+                    .map_err(|e| BridgeError::io(Path::new("runs"), e))?;
+                default_path(&info)
+            }
+        };
         Some(Arc::new(Mutex::new(McapLog::create(&path, &info)?)))
     };
     let runtime = ros::runtime()?;
