@@ -108,13 +108,15 @@ fn main() {
             for _ in 0..o.runs {
                 let mut twin = Twin::from_state(&scene, &start).unwrap();
                 twin.set_threads(threads).unwrap();
+                let rebuilds_before = twin.neighbour_rebuilds();
                 let t = Instant::now();
                 twin.advance(o.steps);
                 let wall = t.elapsed().as_secs_f64();
                 rates.push(twin.particle_count() as f64 * o.steps as f64 / wall);
-                last = Some(twin);
+                last = Some((twin, rebuilds_before));
             }
-            let twin = last.expect("at least one run");
+            let (twin, rebuilds_before) = last.expect("at least one run");
+            let rebuilds = twin.neighbour_rebuilds() - rebuilds_before;
             let rate = median(rates);
             let rtf = rate / twin.particle_count() as f64 * twin.step_s();
             let times = twin.stage_times();
@@ -159,6 +161,11 @@ fn main() {
                 .map(|(n, s)| format!("{n} {:.1}", s / times.steps as f64 * 1e6))
                 .collect();
             println!("    us per step: {}", detail.join(", "));
+            println!(
+                "    neighbour rebuilds: {rebuilds} in {} steps ({:.3} per step)",
+                o.steps,
+                rebuilds as f64 / o.steps as f64
+            );
         }
     }
 }

@@ -167,3 +167,18 @@ fn a_fixed_gap_checkpoint_must_sit_at_the_scenes_gap() {
     let e = refusal(&same_count, &state);
     assert!(e.contains("fixed gap is cell.gap_m = 0.0045 m"), "{e}");
 }
+
+#[test]
+fn a_state_taken_after_any_step_restores() {
+    // Large steps push beads across x = 0 in the overlap projection, the last stage of a
+    // step; the state must still lie in the box.
+    let mut scene = small_scene();
+    scene.time.step_s = 5.0e-5;
+    let mut twin = Twin::new(&scene).unwrap();
+    for _ in 0..400 {
+        twin.advance(1);
+        if let Err(e) = Twin::from_state(&scene, &twin.state()) {
+            panic!("after step {}: {e}", twin.step_count());
+        }
+    }
+}

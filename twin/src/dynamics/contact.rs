@@ -1239,8 +1239,9 @@ fn project_slab(
             stats.max_m = stats.max_m.max(overlap);
             if overlap > slop {
                 let shift = d * (0.5 * (overlap - slop) / distance);
-                *pj += shift;
-                *pi -= shift;
+                // Wrapped again: a checkpoint taken after this step must lie in the box.
+                *pj = geometry.wrap(*pj + shift);
+                *pi = geometry.wrap(*pi - shift);
             }
         }
     }
