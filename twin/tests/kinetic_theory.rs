@@ -43,38 +43,45 @@ fn box_scene(sets: &[&str]) -> twin::Scene {
 
 #[test]
 fn elastic_frictionless_box_conserves_momentum_and_energy() {
-    let s = box_scene(&[]);
-    let mut twin = Twin::new(&s).unwrap();
-    // The packing leaves touching clusters; their first, simultaneous impacts are resolved
-    // by Poisson restitution, which is not energy-exact for clusters. Let the gas form.
-    twin.advance(500);
-    let m = twin.material().mass_kg;
-    let p0 = twin.beads().momentum_kg_m_s(twin.material());
-    let e0 = twin.beads().kinetic_energy_j(twin.material());
-    twin.advance(5000);
-    let p1 = twin.beads().momentum_kg_m_s(twin.material());
-    let e1 = twin.beads().kinetic_energy_j(twin.material());
-    let summary = twin.summary();
-    assert!(
-        summary.collision_frequency_hz > 100.0,
-        "the beads must collide: {}",
-        summary.collision_frequency_hz
-    );
-    // Momentum: round-off of the sum of per-bead momenta.
-    let scale = m * 0.1 * (twin.particle_count() as f64).sqrt();
-    assert!(
-        (p1 - p0).length() < 1e-12 * scale,
-        "momentum drift {}",
-        (p1 - p0).length()
-    );
     // Energy: binary impacts are exact to round-off; the rare three-body encounters within
-    // one step (about one collision in a thousand here) are resolved approximately, which
-    // costs about 0.1 % of the energy over these ~4000 collisions. Stated bound: 0.3 %.
-    assert!(
-        ((e1 - e0) / e0).abs() < 3e-3,
-        "kinetic energy drift {:e}",
-        (e1 - e0) / e0
-    );
+    // one step are resolved approximately. What they cost is a rare-event sum, so it is
+    // averaged over beds: over 24 seeds it is 0.3 % (standard deviation 0.17 % per bed, so
+    // one bed against 0.3 % fails about one seed in two; means of 8 beds span 0.21 to
+    // 0.44 %), the same before and after the drift-relative Verlet test. Stated bound: 0.6 %
+    // on the mean of the first 8 seeds.
+    let seeds = 1..=8u64;
+    let mut drift_sum = 0.0;
+    for seed in seeds.clone() {
+        let seed = format!("seed={seed}");
+        let s = box_scene(&[seed.as_str()]);
+        let mut twin = Twin::new(&s).unwrap();
+        // The packing leaves touching clusters; their first, simultaneous impacts are
+        // resolved by Poisson restitution, which is not energy-exact for clusters. Let the
+        // gas form.
+        twin.advance(500);
+        let m = twin.material().mass_kg;
+        let p0 = twin.beads().momentum_kg_m_s(twin.material());
+        let e0 = twin.beads().kinetic_energy_j(twin.material());
+        twin.advance(5000);
+        let p1 = twin.beads().momentum_kg_m_s(twin.material());
+        let e1 = twin.beads().kinetic_energy_j(twin.material());
+        let summary = twin.summary();
+        assert!(
+            summary.collision_frequency_hz > 100.0,
+            "the beads must collide: {}",
+            summary.collision_frequency_hz
+        );
+        // Momentum: round-off of the sum of per-bead momenta, in every bed.
+        let scale = m * 0.1 * (twin.particle_count() as f64).sqrt();
+        assert!(
+            (p1 - p0).length() < 1e-12 * scale,
+            "{seed}: momentum drift {}",
+            (p1 - p0).length()
+        );
+        drift_sum += (e1 - e0) / e0;
+    }
+    let mean = drift_sum / seeds.count() as f64;
+    assert!(mean.abs() < 6e-3, "mean kinetic energy drift {mean:e}");
 }
 
 #[test]

@@ -69,16 +69,43 @@ impl NeighbourList {
         }
     }
 
-    /// Whether any bead moved more than half the skin since the last rebuild.
-    pub fn needs_rebuild(&self, geometry: &CellGeometry, positions: &[DVec3]) -> bool {
+    /// Whether some pair not in the list may touch within the coming step.
+    ///
+    /// The separation of beads `i` and `j` changed by `d_j - d_i` (`d`: displacement since
+    /// the rebuild), so by at most `|d_i - c| + |d_j - c|` for any common drift `c`, and it
+    /// closes within the step at most by `(|v_i - w| + |v_j - w|) dt` for any common
+    /// velocity `w`. The list stays complete, speculative contacts (gap below closing
+    /// speed x step + `margin_m`) included, while the two largest `|d - c|` and the two
+    /// largest `|v - w|` dt sum to at most the skin less the margin. Taking `c` and `w` as
+    /// the bed's common motion means a bed carried along by the floor (plug flow) rebuilds
+    /// for its relative motion only, not every few steps for the drift. Wall contacts are
+    /// found from absolute positions, never from this list, so they need no test here.
+    /// With no `velocities` (packing) only the positions are tested.
+    pub fn needs_rebuild(
+        &self,
+        geometry: &CellGeometry,
+        positions: &[DVec3],
+        velocities: &[DVec3],
+        step_s: f64,
+        margin_m: f64,
+    ) -> bool {
         if self.anchor.len() != positions.len() {
             return true;
         }
-        let limit2 = (0.5 * self.skin_m).powi(2);
-        positions
+        let Some(&first) = positions.first() else {
+            return false;
+        };
+        // Displacements are taken relative to the first bead's, so that a drift of half a
+        // period or more does not wrap some beads' minimum images and not others'. Any
+        // reference is rigorous (it is part of `c`); a wrap only costs a rebuild.
+        let reference = geometry.separation(self.anchor[0], first);
+        let displacements = positions
             .iter()
             .zip(&self.anchor)
-            .any(|(p, a)| geometry.separation(*a, *p).length_squared() > limit2)
+            .map(|(p, a)| geometry.separation(*a + reference, *p));
+        let moved = two_largest_deviations(displacements);
+        let closing = two_largest_deviations(velocities.iter().copied()) * step_s;
+        moved + closing + margin_m > self.skin_m
     }
 
     /// The order that sorts beads by slab, then by grid cell (for locality). The caller
@@ -99,7 +126,9 @@ impl NeighbourList {
         let n = positions.len();
         let slabs = &mut self.slabs;
         let slab_of: Vec<usize> = positions.iter().map(|p| slabs.slab_of(p.x)).collect();
-        debug_assert!(
+        // The slab rule that makes the parallel sweeps race-free, checked in release builds
+        // too (once per rebuild): beads are sorted by slab, so each slab owns an index range.
+        assert!(
             slab_of.windows(2).all(|w| w[0] <= w[1]),
             "beads not sorted by slab"
         );
@@ -137,7 +166,11 @@ impl NeighbourList {
                         } else {
                             sj
                         };
-                        debug_assert!(si == sj || sj == (si + 1) % k || si == (sj + 1) % k);
+                        // And a pair joins neighbouring slabs only (slabs are a cutoff wide).
+                        assert!(
+                            si == sj || sj == (si + 1) % k || si == (sj + 1) % k,
+                            "pair ({i}, {j}) joins slabs {si} and {sj} of {k}"
+                        );
                         self.pairs[owner].push((i as u32, j));
                     }
                     j = next[ju];
@@ -148,6 +181,29 @@ impl NeighbourList {
         self.anchor.extend_from_slice(positions);
         self.rebuilds += 1;
     }
+}
+
+/// The sum of the two largest distances of `vectors` from the centre of their bounding box
+/// (that centre minimises the largest deviation along each axis).
+fn two_largest_deviations(vectors: impl Iterator<Item = DVec3> + Clone) -> f64 {
+    let (lo, hi) = vectors
+        .clone()
+        .fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), d| {
+            (lo.min(d), hi.max(d))
+        });
+    let centre = 0.5 * (lo + hi);
+    let (mut largest, mut second) = (0.0f64, 0.0f64);
+    for d in vectors {
+        let deviation = (d - centre).length();
+        if deviation > second {
+            (largest, second) = if deviation > largest {
+                (deviation, largest)
+            } else {
+                (largest, deviation)
+            };
+        }
+    }
+    largest + second
 }
 
 /// A uniform grid of cells at least one cutoff wide.
@@ -236,6 +292,210 @@ impl Grid {
                         out.push(idx);
                     }
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+
+    const D: f64 = 1.0e-3;
+    const SKIN: f64 = 0.1 * D;
+    const MARGIN: f64 = 1e-3 * D;
+
+    /// A walled cell (periodic in x and z) and a random dilute bed in it.
+    fn bed(rng: &mut ChaCha8Rng) -> (CellGeometry, Vec<DVec3>) {
+        let geometry = CellGeometry {
+            length_m: 8.0 * D,
+            width_m: 5.0 * D,
+            height_m: 0.0,
+            periodic_y: false,
+            periodic_z: true,
+            inner_radius_m: 0.1,
+            mean_radius_m: 0.1025,
+        };
+        let positions = (0..150)
+            .map(|_| {
+                DVec3::new(
+                    rng.random_range(0.0..geometry.length_m),
+                    rng.random_range(0.5 * D..5.5 * D),
+                    rng.random_range(0.0..geometry.width_m),
+                )
+            })
+            .collect();
+        (geometry, positions)
+    }
+
+    fn listed(geometry: &CellGeometry, positions: &[DVec3]) -> NeighbourList {
+        let mut list = NeighbourList::new(geometry, D, SKIN);
+        let order = list.sort_order(geometry, positions);
+        let sorted: Vec<DVec3> = order.iter().map(|&k| positions[k as usize]).collect();
+        list.rebuild(geometry, &sorted);
+        list
+    }
+
+    fn sorted(list: &NeighbourList, geometry: &CellGeometry, positions: &[DVec3]) -> Vec<DVec3> {
+        list.sort_order(geometry, positions)
+            .iter()
+            .map(|&k| positions[k as usize])
+            .collect()
+    }
+
+    /// Pairs the list lacks that detection would take: closer than a diameter plus the
+    /// margin plus what they close within the step.
+    fn missed(
+        list: &NeighbourList,
+        geometry: &CellGeometry,
+        positions: &[DVec3],
+        velocities: &[DVec3],
+        step_s: f64,
+    ) -> usize {
+        let pairs: std::collections::HashSet<(u32, u32)> =
+            list.pairs.iter().flatten().copied().collect();
+        let n = positions.len();
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| {
+                let d = geometry.separation(positions[i], positions[j]);
+                let distance = d.length();
+                let closing = -(velocities[j] - velocities[i]).dot(d / distance);
+                distance - D < closing.max(0.0) * step_s + MARGIN
+            })
+            .filter(|&(i, j)| !pairs.contains(&(i as u32, j as u32)))
+            .count()
+    }
+
+    fn moved(
+        geometry: &CellGeometry,
+        positions: &[DVec3],
+        mut by: impl FnMut(usize) -> DVec3,
+    ) -> Vec<DVec3> {
+        positions
+            .iter()
+            .enumerate()
+            .map(|(k, p)| geometry.wrap(*p + by(k)))
+            .collect()
+    }
+
+    #[test]
+    fn a_drifting_bed_rebuilds_for_its_relative_motion_only() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (geometry, start) = bed(&mut rng);
+        let list = listed(&geometry, &start);
+        let start = sorted(&list, &geometry, &start);
+        // Carried by more than half a period (the minimum images of the displacements
+        // wrap), each bead also moving by up to 0.45 skin of its own.
+        let drift = DVec3::new(0.7 * geometry.length_m, 0.2 * D, 0.3 * geometry.width_m);
+        let jitter: Vec<DVec3> = (0..start.len())
+            .map(|_| 0.45 * SKIN * random_in_ball(&mut rng))
+            .collect();
+        let now = moved(&geometry, &start, |k| drift + jitter[k]);
+        assert!(!list.needs_rebuild(&geometry, &now, &[], 0.0, 0.0));
+        // Two beads heading for each other by 0.55 skin each: their separation may have
+        // shrunk by more than the skin.
+        let (a, b) = (3, 40);
+        let towards = geometry.separation(start[a], start[b]).normalize();
+        let now = moved(&geometry, &start, |k| {
+            drift
+                + towards
+                    * if k == a {
+                        0.55 * SKIN
+                    } else if k == b {
+                        -0.55 * SKIN
+                    } else {
+                        0.0
+                    }
+        });
+        assert!(list.needs_rebuild(&geometry, &now, &[], 0.0, 0.0));
+        // One bead alone moving by 0.9 skin relative to the rest cannot close a pair by
+        // more than that.
+        let now = moved(&geometry, &start, |k| {
+            drift
+                + if k == a {
+                    0.9 * towards * SKIN
+                } else {
+                    DVec3::ZERO
+                }
+        });
+        assert!(!list.needs_rebuild(&geometry, &now, &[], 0.0, 0.0));
+    }
+
+    #[test]
+    fn a_pair_outside_the_list_that_closes_within_the_step_asks_for_a_rebuild() {
+        let (geometry, _) = bed(&mut ChaCha8Rng::seed_from_u64(1));
+        let far = 1.0 * D + 1.05 * SKIN;
+        let start = vec![
+            DVec3::new(2.0 * D, 2.0 * D, 2.0 * D),
+            DVec3::new(2.0 * D + far, 2.0 * D, 2.0 * D),
+            DVec3::new(6.0 * D, 4.0 * D, 4.0 * D),
+        ];
+        let list = listed(&geometry, &start);
+        let start = sorted(&list, &geometry, &start);
+        assert!(list.pairs.iter().all(|p| p.is_empty()), "nothing is listed");
+        // The first two have come 0.65 skin closer, and close 0.5 skin more in the step.
+        let ex = DVec3::X;
+        let towards = [ex, -ex, DVec3::ZERO];
+        let drift = DVec3::new(3.0 * D, 0.0, 0.0);
+        let now = moved(&geometry, &start, |k| drift + 0.325 * SKIN * towards[k]);
+        let step_s = 1.0e-6;
+        let v = 0.25 * SKIN / step_s;
+        let velocities: Vec<DVec3> = towards.iter().map(|t| 2.0 * ex + v * *t).collect();
+        assert!(missed(&list, &geometry, &now, &velocities, step_s) > 0);
+        assert!(!list.needs_rebuild(&geometry, &now, &[], 0.0, MARGIN));
+        assert!(list.needs_rebuild(&geometry, &now, &velocities, step_s, MARGIN));
+    }
+
+    #[test]
+    fn whenever_no_rebuild_is_asked_for_no_contact_is_missing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (mut kept, mut asked) = (0, 0);
+        for _ in 0..200 {
+            let (geometry, start) = bed(&mut rng);
+            let list = listed(&geometry, &start);
+            let start = sorted(&list, &geometry, &start);
+            let drift = DVec3::new(
+                rng.random_range(-1.0..1.0) * geometry.length_m,
+                rng.random_range(-0.2..0.2) * D,
+                rng.random_range(-1.0..1.0) * geometry.width_m,
+            );
+            let spread = rng.random_range(0.05..1.0) * SKIN;
+            let now = moved(&geometry, &start, |_| {
+                drift + spread * random_in_ball(&mut rng)
+            });
+            // Velocities: a common one and a spread; the step lets them close up to a skin.
+            let common = DVec3::new(2.0, 0.1, -0.3);
+            let spread_m_s = rng.random_range(0.1..1.0);
+            let velocities: Vec<DVec3> = (0..now.len())
+                .map(|_| common + spread_m_s * random_in_ball(&mut rng))
+                .collect();
+            let step_s = rng.random_range(0.0..0.6) * SKIN / spread_m_s;
+            if list.needs_rebuild(&geometry, &now, &velocities, step_s, MARGIN) {
+                asked += 1;
+            } else {
+                kept += 1;
+                let missed = missed(&list, &geometry, &now, &velocities, step_s);
+                assert_eq!(missed, 0, "a contact is not listed");
+            }
+        }
+        // Both branches were exercised.
+        assert!(kept > 20 && asked > 20, "kept {kept}, rebuilt {asked}");
+    }
+
+    fn random_in_ball(rng: &mut ChaCha8Rng) -> DVec3 {
+        loop {
+            let v = DVec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let l = v.length();
+            if l > 0.1 && l <= 1.0 {
+                return v / l * rng.random_range(0.0..1.0);
             }
         }
     }

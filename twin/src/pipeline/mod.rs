@@ -1,9 +1,11 @@
 //! The twin: one `step()` that runs named stages in order, each timed.
 //!
 //! Stages of a step:
-//! 1. `neighbours`: rebuild the Verlet list (and re-sort beads) when a bead moved half a skin;
-//! 2. `forces`: one stage per body force the scene names (gravity, centripetal);
-//! 3. `lid`: the lid's own dynamics before the contact solve (load, servo);
+//! 1. `forces`: one stage per body force the scene names (gravity, centripetal);
+//! 2. `lid`: the lid's own dynamics before the contact solve (load, servo);
+//! 3. `neighbours`: rebuild the Verlet list (and re-sort beads) when a pair outside it could
+//!    touch within this step (motion relative to the bed's common drift; see
+//!    [`crate::geometry::NeighbourList::needs_rebuild`]);
 //! 4. `detect`: contacts of this step and their restitution / speculative targets;
 //! 5. `solve`: Gauss-Seidel sweeps over the contacts (with the inertial lid as a body);
 //! 6. `record`: wall impulses, work and dissipation of the solved contacts;
@@ -354,19 +356,6 @@ impl Twin {
         let mut clock = timing::Clock::start();
         let dt = self.settings.step_s;
 
-        if self
-            .neighbours
-            .needs_rebuild(&self.geometry, &self.beads.position_m)
-        {
-            let order = self
-                .neighbours
-                .sort_order(&self.geometry, &self.beads.position_m);
-            self.beads.permute(&order);
-            self.neighbours
-                .rebuild(&self.geometry, &self.beads.position_m);
-        }
-        clock.lap(&mut self.times.neighbours);
-
         if !self.forces.is_empty() {
             let (impulse, work) = forces::apply(
                 &self.forces,
@@ -381,6 +370,23 @@ impl Twin {
 
         let lid_velocity_before = self.lid_pre_solve();
         clock.lap(&mut self.times.lid);
+
+        // After the body forces: the test looks ahead with the velocities detection sees.
+        if self.neighbours.needs_rebuild(
+            &self.geometry,
+            &self.beads.position_m,
+            &self.beads.velocity_m_s,
+            dt,
+            self.settings.margin_m,
+        ) {
+            let order = self
+                .neighbours
+                .sort_order(&self.geometry, &self.beads.position_m);
+            self.beads.permute(&order);
+            self.neighbours
+                .rebuild(&self.geometry, &self.beads.position_m);
+        }
+        clock.lap(&mut self.times.neighbours);
 
         let max_speed_m_s = self.max_bead_speed_m_s();
         self.solver.detect(&DetectInput {
