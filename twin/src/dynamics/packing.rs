@@ -70,7 +70,7 @@ pub fn pack(
         let budget = if scale < 1.0 { 200 } else { 20_000 };
         let mut worst = f64::INFINITY;
         for _ in 0..budget {
-            if list.needs_rebuild(geometry, &positions, &[], 0.0, 0.0) {
+            if list.needs_rebuild(geometry, &positions, &[], 1.0, 0.0) {
                 let order = list.sort_order(geometry, &positions);
                 positions = order.iter().map(|&i| positions[i as usize]).collect();
                 list.rebuild(geometry, &positions);
