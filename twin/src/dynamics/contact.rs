@@ -5,7 +5,7 @@
 //! becomes a constraint on the normal component of the relative velocity of the contact
 //! points, `u_n`, and on the slip `u_t`:
 //!
-//! - an *impact* (approach speed above `bounce_threshold_m_s`, touching within this step)
+//! - an *impact* (approach speed above the bounce threshold, touching within this step)
 //!   must leave with `u_n >= e * approach speed`: the paper's restitution rule;
 //! - any other touching or nearly touching pair must not close more than its gap within the
 //!   step (`u_n >= -gap / dt`; speculative contact, so fast beads never tunnel);
@@ -16,7 +16,7 @@
 //!
 //! With one contact, one sweep gives the paper's binary and wall operators exactly. With
 //! many simultaneous contacts (a dense bed), sweeps repeat until no impulse changes by more
-//! than `solver_tolerance_m_s` (in velocity), or `solver_iterations` is reached. Impulses
+//! than the tolerance (in velocity), or `solver_iterations` is reached. Impulses
 //! are accumulated and clamped (normal >= 0, friction inside the Coulomb cone), so a
 //! contact that was pushed too hard in an early sweep gives impulse back later.
 //!
@@ -79,6 +79,7 @@ pub struct SolverSettings {
     pub friction_bead: Option<f64>,
     pub friction_wall: Option<f64>,
     pub friction_law: FrictionLaw,
+    /// Approach speed below which a contact rests (the scene's fraction of its speed scale).
     pub bounce_threshold_m_s: f64,
     pub iterations: u32,
     /// Sweeps stop once no contact's relative velocity changed by more than this.

@@ -208,9 +208,10 @@ impl Twin {
             friction_bead: scene.effects.bead_friction.as_ref().map(|f| f.coefficient),
             friction_wall: scene.effects.wall_friction.as_ref().map(|f| f.coefficient),
             friction_law: c.friction_law,
-            bounce_threshold_m_s: c.bounce_threshold_m_s,
+            // Fractions of the speed scale: set with the trough speed (`set_speed`).
+            bounce_threshold_m_s: 0.0,
             iterations: c.solver_iterations,
-            tolerance_m_s: c.solver_tolerance_m_s,
+            tolerance_m_s: 0.0,
             margin_m: 1e-3 * d,
             slop_m: c.overlap_slop * d,
             warm_start: c.warm_start,
@@ -277,6 +278,9 @@ impl Twin {
     pub fn set_speed(&mut self, speed_m_s: f64) -> Result<(), TwinError> {
         setpoint::check(SetpointKind::Speed, speed_m_s)?;
         self.speed_m_s = speed_m_s;
+        let scale_m_s = self.scene.speed_scale_m_s(speed_m_s);
+        self.settings.bounce_threshold_m_s = self.scene.contact.bounce_threshold * scale_m_s;
+        self.settings.tolerance_m_s = self.scene.contact.solver_tolerance * scale_m_s;
         let g = &self.geometry;
         let moving = self
             .scene

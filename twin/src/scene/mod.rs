@@ -86,14 +86,16 @@ pub struct Contact {
     /// `isotropic`: friction up to mu*Fn against the slip vector (physically sound);
     /// `per_axis`: the paper's per-axis form, up to mu*Fn on each tangential axis.
     pub friction_law: FrictionLaw,
-    /// Approach speeds below this are resting contacts (no bounce): the standard
-    /// regularisation of inelastic collapse in rigid-body solvers.
-    pub bounce_threshold_m_s: f64,
+    /// Approach speeds below this fraction of the flow's speed scale
+    /// ([`Scene::speed_scale_m_s`]) are resting contacts (no bounce): the standard
+    /// regularisation of inelastic collapse in rigid-body solvers. 5e-4 is the former
+    /// 1e-3 m/s at the paper's 2 m/s.
+    pub bounce_threshold: f64,
     /// Gauss-Seidel sweeps over the contacts per step (upper bound).
     pub solver_iterations: u32,
-    /// Sweeps stop early once no contact's relative velocity changed by more than this in
-    /// a sweep.
-    pub solver_tolerance_m_s: f64,
+    /// Sweeps stop early once no contact's relative velocity changed by more than this
+    /// fraction of the speed scale in a sweep. 5e-5 is the former 1e-4 m/s at 2 m/s.
+    pub solver_tolerance: f64,
     /// Overlap below which no position correction is made, as a fraction of D.
     pub overlap_slop: f64,
     /// Verlet skin, as a fraction of D.
@@ -101,6 +103,15 @@ pub struct Contact {
     /// Fraction of last step's impulses a persisting resting contact starts from (warm
     /// start: a loaded bed needs the same impulses step after step); 0 switches it off.
     pub warm_start: f64,
+    /// Scenes written before the thresholds were relative gave them in m/s. Read by
+    /// [`Scene::from_toml`] as that speed at the scene's own speed scale (its
+    /// `drive.speed_m_s`), so such a scene runs as before at its own speed; never written.
+    #[serde(default, skip_serializing)]
+    #[doc(hidden)]
+    pub bounce_threshold_m_s: Option<f64>,
+    #[serde(default, skip_serializing)]
+    #[doc(hidden)]
+    pub solver_tolerance_m_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -276,12 +287,14 @@ impl Default for Contact {
             restitution_bead: 0.9,
             restitution_wall: 0.9,
             friction_law: FrictionLaw::Isotropic,
-            bounce_threshold_m_s: 1.0e-3,
+            bounce_threshold: 5.0e-4,
             solver_iterations: 8,
-            solver_tolerance_m_s: 1.0e-4,
+            solver_tolerance: 5.0e-5,
             overlap_slop: 1.0e-4,
             skin: 0.1,
             warm_start: 1.0,
+            bounce_threshold_m_s: None,
+            solver_tolerance_m_s: None,
         }
     }
 }
@@ -377,12 +390,76 @@ pub const LOAD_RANGE_PA: (f64, f64) = (1.0, 100.0e3);
 pub const MAX_SIM_TIME_S: f64 = 1.0e8;
 
 impl Scene {
-    /// Parses a scene from TOML text (unknown keys are errors) and validates it.
+    /// Parses a scene from TOML text (unknown keys are errors) and validates it. The
+    /// former absolute solver thresholds (`contact.bounce_threshold_m_s`,
+    /// `contact.solver_tolerance_m_s`) are read as fractions of the speed scale at the
+    /// scene's own trough speed.
     pub fn from_toml(text: &str) -> Result<Scene, TwinError> {
-        let scene: Scene =
+        let mut scene: Scene =
             toml::from_str(text).map_err(|e| TwinError::SceneParse(e.to_string()))?;
+        scene.read_absolute_thresholds()?;
         scene.validate()?;
         Ok(scene)
+    }
+
+    /// The flow's speed scale at trough speed `speed_m_s`; the contact solver's thresholds
+    /// are fractions of it, so the solver carries no speed scale of its own. The largest
+    /// of: the trough speed; the initial agitation `init.speed_sd_m_s` (the only speed of a
+    /// periodic box); `sqrt(g D)` with gravity on (a bed settling with the trough at rest);
+    /// the servo lid's speed limit. Gravity off, it is proportional to the speeds of the
+    /// scene, so twice every speed (with half the step) is the same run twice as fast.
+    pub fn speed_scale_m_s(&self, speed_m_s: f64) -> f64 {
+        let gravity = match &self.effects.gravity {
+            Effect::On(g) => (g.acceleration_m_s2 * self.beads.diameter_m).sqrt(),
+            Effect::Off => 0.0,
+        };
+        let servo = match &self.effects.floating_lid {
+            Effect::On(f) if f.mode == LidMode::Servo => f.servo_max_speed_m_s,
+            _ => 0.0,
+        };
+        speed_m_s
+            .abs()
+            .max(self.init.speed_sd_m_s)
+            .max(gravity)
+            .max(servo)
+    }
+
+    /// Turns the former absolute thresholds into fractions of the speed scale at the
+    /// scene's own trough speed.
+    fn read_absolute_thresholds(&mut self) -> Result<(), TwinError> {
+        let scale = self.speed_scale_m_s(self.drive.speed_m_s);
+        let c = &mut self.contact;
+        for (old, new, slot) in [
+            (
+                "contact.bounce_threshold_m_s",
+                "contact.bounce_threshold",
+                c.bounce_threshold_m_s
+                    .take()
+                    .map(|v| (v, &mut c.bounce_threshold)),
+            ),
+            (
+                "contact.solver_tolerance_m_s",
+                "contact.solver_tolerance",
+                c.solver_tolerance_m_s
+                    .take()
+                    .map(|v| (v, &mut c.solver_tolerance)),
+            ),
+        ] {
+            let Some((value_m_s, fraction)) = slot else {
+                continue;
+            };
+            if scale <= 0.0 {
+                return Err(field(
+                    old,
+                    value_m_s,
+                    format!(
+                        "an absolute threshold needs a speed scale to be read as {new}, and this scene has none (no trough speed, agitation, gravity or servo lid): give {new}, a fraction of the speed scale"
+                    ),
+                ));
+            }
+            *fraction = value_m_s / scale;
+        }
+        Ok(())
     }
 
     /// The fully resolved scene as TOML (every default written out).
@@ -489,11 +566,31 @@ impl Scene {
             0.0,
             1.0,
         )?;
+        for (old, new, value) in [
+            (
+                "contact.bounce_threshold_m_s",
+                "contact.bounce_threshold",
+                self.contact.bounce_threshold_m_s,
+            ),
+            (
+                "contact.solver_tolerance_m_s",
+                "contact.solver_tolerance",
+                self.contact.solver_tolerance_m_s,
+            ),
+        ] {
+            if let Some(v) = value {
+                return Err(field(
+                    old,
+                    v,
+                    format!("is read only from a scene file (Scene::from_toml); give {new}, a fraction of the speed scale"),
+                ));
+            }
+        }
         range(
-            "contact.bounce_threshold_m_s",
-            self.contact.bounce_threshold_m_s,
+            "contact.bounce_threshold",
+            self.contact.bounce_threshold,
             0.0,
-            1.0,
+            0.5,
         )?;
         range(
             "contact.solver_iterations",
@@ -502,10 +599,10 @@ impl Scene {
             1000.0,
         )?;
         range(
-            "contact.solver_tolerance_m_s",
-            self.contact.solver_tolerance_m_s,
+            "contact.solver_tolerance",
+            self.contact.solver_tolerance,
             0.0,
-            10.0,
+            5.0,
         )?;
         range("contact.overlap_slop", self.contact.overlap_slop, 0.0, 0.05)?;
         range("contact.skin", self.contact.skin, 0.01, 1.0)?;
@@ -788,6 +885,50 @@ mod tests {
             let other = base.with_overrides(&parse(&[change])).unwrap();
             assert_ne!(other.calibration_hash(), hash, "{change}");
         }
+    }
+
+    #[test]
+    fn former_absolute_thresholds_are_read_at_the_scenes_own_speed() {
+        // 1 m/s trough: 1e-3 m/s reads as 1e-3 of the speed scale, and is not written back.
+        let s = Scene::from_toml(
+            "[drive]\nspeed_m_s = 1.0\n[contact]\nbounce_threshold_m_s = 1e-3\nsolver_tolerance_m_s = 2e-4\n",
+        )
+        .unwrap();
+        assert_eq!(s.contact.bounce_threshold, 1e-3);
+        assert_eq!(s.contact.solver_tolerance, 2e-4);
+        assert_eq!(s.contact.bounce_threshold_m_s, None);
+        let text = s.to_toml();
+        assert!(!text.contains("threshold_m_s"), "{text}");
+        assert_eq!(Scene::from_toml(&text).unwrap(), s);
+        // The old defaults at the paper's 2 m/s are the new defaults.
+        let old = Scene::from_toml(
+            "[contact]\nbounce_threshold_m_s = 1e-3\nsolver_tolerance_m_s = 1e-4\n",
+        )
+        .unwrap();
+        assert_eq!(old, Scene::default());
+        // No speed scale at all: an absolute value cannot be read.
+        let none = "[cell]\nboundary = \"periodic\"\n[drive]\nspeed_m_s = 0.0\n[init]\nspeed_sd_m_s = 0.0\n\
+            [effects]\ngravity = false\ncentripetal = false\nside_walls = false\nfloating_lid = false\n\
+            [contact]\nbounce_threshold_m_s = 1e-3\n";
+        let e = Scene::from_toml(none).unwrap_err().to_string();
+        assert!(e.contains("contact.bounce_threshold,"), "{e}");
+        // Set on a scene in memory, the old field is refused, naming the new one.
+        let mut s = Scene::default();
+        s.contact.solver_tolerance_m_s = Some(1e-4);
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("contact.solver_tolerance,"), "{e}");
+    }
+
+    #[test]
+    fn the_speed_scale_is_the_largest_speed_of_the_scene() {
+        let s = Scene::default();
+        assert_eq!(s.speed_scale_m_s(2.0), 2.0);
+        // The trough at rest: the free-fall speed over a diameter.
+        assert_eq!(s.speed_scale_m_s(0.0), (9.81f64 * 0.787e-3).sqrt());
+        let calm = s
+            .with_overrides(&parse(&["effects.gravity=false", "init.speed_sd_m_s=0.01"]))
+            .unwrap();
+        assert_eq!(calm.speed_scale_m_s(0.0), 0.01);
     }
 
     #[test]
