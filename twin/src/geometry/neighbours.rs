@@ -55,6 +55,11 @@ pub struct NeighbourList {
     pub pairs: Vec<Vec<(u32, u32)>>,
     /// Positions at the last rebuild (for the displacement test).
     anchor: Vec<DVec3>,
+    /// The common drift `c` the next test measures displacements from: the bed's drift
+    /// since the rebuild as the last test found it, advanced by one step of its velocity.
+    drift_m: DVec3,
+    /// One step of the bed's common velocity, as the last test found it.
+    step_drift_m: DVec3,
     pub rebuilds: u64,
 }
 
@@ -69,16 +74,58 @@ impl NeighbourList {
         }
     }
 
-    /// Whether any bead moved more than half the skin since the last rebuild.
-    pub fn needs_rebuild(&self, geometry: &CellGeometry, positions: &[DVec3]) -> bool {
+    /// Whether some pair not in the list may touch within the coming step.
+    ///
+    /// The separation of beads `i` and `j` changed by `d_j - d_i` (`d`: displacement since
+    /// the rebuild), so by at most `|d_i - c| + |d_j - c|` for any common drift `c`, and it
+    /// closes within the step at most by `(|v_i - w| + |v_j - w|) dt` for any common
+    /// velocity `w`. The list stays complete, speculative contacts (gap below closing
+    /// speed x step + `margin_m`) included, while the two largest `|d - c|` and the two
+    /// largest `|v - w|` dt sum to at most the skin less the margin. Taking `c` and `w` as
+    /// the bed's common motion means a bed carried along by the floor (plug flow) rebuilds
+    /// for its relative motion only, not every few steps for the drift. Wall contacts are
+    /// found from absolute positions, never from this list, so they need no test here.
+    /// With no `velocities` (packing) only the positions are tested.
+    ///
+    /// Any `c` and `w` fixed before the pass are rigorous, so one pass both tests against
+    /// the previous test's estimates and updates them (centres of the bounding boxes, which
+    /// minimise the largest deviation along each axis). `d - c` is taken as the minimum
+    /// image of `p - (anchor + c)`: a drift of many periods wraps no bead's image apart
+    /// from the others'; any image is rigorous, a wrong one only costs a rebuild.
+    pub fn needs_rebuild(
+        &mut self,
+        geometry: &CellGeometry,
+        positions: &[DVec3],
+        velocities: &[DVec3],
+        step_s: f64,
+        margin_m: f64,
+    ) -> bool {
         if self.anchor.len() != positions.len() {
+            // No list yet: the bed's velocity still gives the next test its drift.
+            let (lo, hi) = bounds(velocities.iter());
+            self.step_drift_m = centre(lo, hi) * step_s;
             return true;
         }
-        let limit2 = (0.5 * self.skin_m).powi(2);
-        positions
-            .iter()
-            .zip(&self.anchor)
-            .any(|(p, a)| geometry.separation(*a, *p).length_squared() > limit2)
+        let (c, w) = (
+            self.drift_m,
+            self.step_drift_m / step_s.max(f64::MIN_POSITIVE),
+        );
+        let (mut lo_d, mut hi_d) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        let (mut lo_v, mut hi_v) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        let (mut moved, mut closing) = (TopTwo::default(), TopTwo::default());
+        for (k, (p, a)) in positions.iter().zip(&self.anchor).enumerate() {
+            let e = geometry.separation(*a + c, *p);
+            (lo_d, hi_d) = (lo_d.min(e), hi_d.max(e));
+            moved.add(e.length_squared());
+            if let Some(&v) = velocities.get(k) {
+                (lo_v, hi_v) = (lo_v.min(v), hi_v.max(v));
+                closing.add((v - w).length_squared());
+            }
+        }
+        self.step_drift_m = centre(lo_v, hi_v) * step_s;
+        // Kept within half a period of zero, so `anchor + c` is one image shift from the box.
+        self.drift_m = geometry.separation(DVec3::ZERO, c + centre(lo_d, hi_d) + self.step_drift_m);
+        moved.sum_of_roots() + closing.sum_of_roots() * step_s + margin_m > self.skin_m
     }
 
     /// The order that sorts beads by slab, then by grid cell (for locality). The caller
@@ -99,7 +146,9 @@ impl NeighbourList {
         let n = positions.len();
         let slabs = &mut self.slabs;
         let slab_of: Vec<usize> = positions.iter().map(|p| slabs.slab_of(p.x)).collect();
-        debug_assert!(
+        // The slab rule that makes the parallel sweeps race-free, checked in release builds
+        // too (once per rebuild): beads are sorted by slab, so each slab owns an index range.
+        assert!(
             slab_of.windows(2).all(|w| w[0] <= w[1]),
             "beads not sorted by slab"
         );
@@ -137,7 +186,11 @@ impl NeighbourList {
                         } else {
                             sj
                         };
-                        debug_assert!(si == sj || sj == (si + 1) % k || si == (sj + 1) % k);
+                        // And a pair joins neighbouring slabs only (slabs are a cutoff wide).
+                        assert!(
+                            si == sj || sj == (si + 1) % k || si == (sj + 1) % k,
+                            "pair ({i}, {j}) joins slabs {si} and {sj} of {k}"
+                        );
                         self.pairs[owner].push((i as u32, j));
                     }
                     j = next[ju];
@@ -146,7 +199,51 @@ impl NeighbourList {
         }
         self.anchor.clear();
         self.anchor.extend_from_slice(positions);
+        // The bed moves on from here by the step the last test measured.
+        self.drift_m = self.step_drift_m;
         self.rebuilds += 1;
+    }
+}
+
+/// The bounding box of `vectors`.
+fn bounds<'a>(vectors: impl Iterator<Item = &'a DVec3>) -> (DVec3, DVec3) {
+    vectors.fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(*v), hi.max(*v))
+    })
+}
+
+/// The centre of a bounding box (zero for an empty one): it minimises the largest
+/// deviation along each axis, and follows a sheared bed better than the mean (20 to 30 %
+/// fewer rebuilds on `small.toml`).
+fn centre(lo: DVec3, hi: DVec3) -> DVec3 {
+    if lo.x <= hi.x {
+        0.5 * (lo + hi)
+    } else {
+        DVec3::ZERO
+    }
+}
+
+/// The two largest of some squared distances (squares order the same way: two square
+/// roots in all, not one per bead).
+#[derive(Debug, Clone, Copy, Default)]
+struct TopTwo {
+    largest: f64,
+    second: f64,
+}
+
+impl TopTwo {
+    fn add(&mut self, x: f64) {
+        if x > self.second {
+            (self.largest, self.second) = if x > self.largest {
+                (x, self.largest)
+            } else {
+                (self.largest, x)
+            };
+        }
+    }
+
+    fn sum_of_roots(self) -> f64 {
+        self.largest.sqrt() + self.second.sqrt()
     }
 }
 
@@ -236,6 +333,221 @@ impl Grid {
                         out.push(idx);
                     }
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+
+    const D: f64 = 1.0e-3;
+    const SKIN: f64 = 0.1 * D;
+    const MARGIN: f64 = 1e-3 * D;
+
+    /// A walled cell (periodic in x and z) and a random dilute bed in it.
+    fn bed(rng: &mut ChaCha8Rng) -> (CellGeometry, Vec<DVec3>) {
+        let geometry = CellGeometry {
+            length_m: 8.0 * D,
+            width_m: 5.0 * D,
+            height_m: 0.0,
+            periodic_y: false,
+            periodic_z: true,
+            inner_radius_m: 0.1,
+            mean_radius_m: 0.1025,
+        };
+        let positions = (0..150)
+            .map(|_| {
+                DVec3::new(
+                    rng.random_range(0.0..geometry.length_m),
+                    rng.random_range(0.5 * D..5.5 * D),
+                    rng.random_range(0.0..geometry.width_m),
+                )
+            })
+            .collect();
+        (geometry, positions)
+    }
+
+    /// Beads in the order the list sorts them (sorting them again changes nothing).
+    fn sorted(geometry: &CellGeometry, positions: &[DVec3]) -> Vec<DVec3> {
+        NeighbourList::new(geometry, D, SKIN)
+            .sort_order(geometry, positions)
+            .iter()
+            .map(|&k| positions[k as usize])
+            .collect()
+    }
+
+    /// A list of sorted `positions`, built as the twin builds its first: after a test
+    /// with the velocities of the coming step.
+    fn listed(geometry: &CellGeometry, positions: &[DVec3], velocities: &[DVec3]) -> NeighbourList {
+        let mut list = NeighbourList::new(geometry, D, SKIN);
+        assert!(list.needs_rebuild(geometry, positions, velocities, STEP_S, MARGIN));
+        list.rebuild(geometry, positions);
+        list
+    }
+
+    /// Pairs the list lacks that detection would take: closer than a diameter plus the
+    /// margin plus what they close within the step.
+    fn missed(
+        list: &NeighbourList,
+        geometry: &CellGeometry,
+        positions: &[DVec3],
+        velocities: &[DVec3],
+        step_s: f64,
+    ) -> usize {
+        let pairs: std::collections::HashSet<(u32, u32)> =
+            list.pairs.iter().flatten().copied().collect();
+        let n = positions.len();
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| {
+                let d = geometry.separation(positions[i], positions[j]);
+                let distance = d.length();
+                let closing = -(velocities[j] - velocities[i]).dot(d / distance);
+                distance - D < closing.max(0.0) * step_s + MARGIN
+            })
+            .filter(|&(i, j)| !pairs.contains(&(i as u32, j as u32)))
+            .count()
+    }
+
+    const STEPS: usize = 40;
+    const STEP_S: f64 = 1.0e-6;
+
+    /// Moves the bed from `start` by `total` in [`STEPS`] equal steps, testing before each
+    /// step as the twin does, with that step's velocities plus `noise` (the twin tests with
+    /// the velocities before the solve). Checks that no contact is missed whenever no
+    /// rebuild is asked for; returns whether one was.
+    fn walk(geometry: &CellGeometry, start: &[DVec3], total: &[DVec3], noise: &[DVec3]) -> bool {
+        let velocities: Vec<DVec3> = total
+            .iter()
+            .zip(noise)
+            .map(|(t, n)| *t / (STEPS as f64 * STEP_S) + *n)
+            .collect();
+        let mut list = listed(geometry, start, &velocities);
+        for step in 1..=STEPS {
+            let f = step as f64 / STEPS as f64;
+            let now: Vec<DVec3> = start
+                .iter()
+                .zip(total)
+                .map(|(p, t)| geometry.wrap(*p + f * *t))
+                .collect();
+            if list.needs_rebuild(geometry, &now, &velocities, STEP_S, MARGIN) {
+                return true;
+            }
+            assert_eq!(
+                missed(&list, geometry, &now, &velocities, STEP_S),
+                0,
+                "a contact is not listed at step {step}"
+            );
+        }
+        false
+    }
+
+    #[test]
+    fn a_drifting_bed_rebuilds_for_its_relative_motion_only() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (geometry, start) = bed(&mut rng);
+        let start = sorted(&geometry, &start);
+        // Carried by more than a period, each bead also moving by up to 0.45 skin of its
+        // own: no rebuild.
+        let drift = DVec3::new(1.7 * geometry.length_m, 0.2 * D, 0.3 * geometry.width_m);
+        let jitter: Vec<DVec3> = (0..start.len())
+            .map(|_| drift + 0.45 * SKIN * random_in_ball(&mut rng))
+            .collect();
+        let quiet = vec![DVec3::ZERO; start.len()];
+        assert!(!walk(&geometry, &start, &jitter, &quiet));
+        // Two beads heading for each other by 0.55 skin each: their separation may have
+        // shrunk by more than the skin.
+        let (a, b) = (3, 40);
+        let towards = geometry.separation(start[a], start[b]).normalize();
+        let mut closing = vec![drift; start.len()];
+        closing[a] += 0.55 * SKIN * towards;
+        closing[b] -= 0.55 * SKIN * towards;
+        assert!(walk(&geometry, &start, &closing, &quiet));
+        // One bead alone moving by 0.9 skin relative to the rest cannot close a pair by
+        // more than that.
+        let mut alone = vec![drift; start.len()];
+        alone[a] += 0.9 * SKIN * towards;
+        assert!(!walk(&geometry, &start, &alone, &quiet));
+    }
+
+    #[test]
+    fn a_pair_outside_the_list_that_closes_within_the_step_asks_for_a_rebuild() {
+        let (geometry, _) = bed(&mut ChaCha8Rng::seed_from_u64(1));
+        let far = 1.0 * D + 1.05 * SKIN;
+        let start = vec![
+            DVec3::new(2.0 * D, 2.0 * D, 2.0 * D),
+            DVec3::new(2.0 * D + far, 2.0 * D, 2.0 * D),
+            DVec3::new(6.0 * D, 4.0 * D, 4.0 * D),
+        ];
+        let start = sorted(&geometry, &start);
+        // The first two have come 0.65 skin closer, and close 0.5 skin more in the step.
+        let towards: Vec<DVec3> = start
+            .iter()
+            .map(|p| match p.x {
+                x if x < 2.5 * D => DVec3::X,
+                x if x < 4.0 * D => -DVec3::X,
+                _ => DVec3::ZERO,
+            })
+            .collect();
+        let now: Vec<DVec3> = start
+            .iter()
+            .zip(&towards)
+            .map(|(p, t)| *p + 0.325 * SKIN * *t)
+            .collect();
+        let v = 0.25 * SKIN / STEP_S;
+        let velocities: Vec<DVec3> = towards.iter().map(|t| v * *t).collect();
+        let mut list = listed(&geometry, &start, &velocities);
+        assert!(list.pairs.iter().all(|p| p.is_empty()), "nothing is listed");
+        assert!(missed(&list, &geometry, &now, &velocities, STEP_S) > 0);
+        assert!(!list.needs_rebuild(&geometry, &now, &[], STEP_S, MARGIN));
+        assert!(list.needs_rebuild(&geometry, &now, &velocities, STEP_S, MARGIN));
+    }
+
+    #[test]
+    fn whenever_no_rebuild_is_asked_for_no_contact_is_missing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (mut kept, mut asked) = (0, 0);
+        for _ in 0..100 {
+            let (geometry, start) = bed(&mut rng);
+            let start = sorted(&geometry, &start);
+            let drift = DVec3::new(
+                rng.random_range(-1.5..1.5) * geometry.length_m,
+                rng.random_range(-0.2..0.2) * D,
+                rng.random_range(-1.5..1.5) * geometry.width_m,
+            );
+            let spread = rng.random_range(0.05..0.9) * SKIN;
+            let total: Vec<DVec3> = (0..start.len())
+                .map(|_| drift + spread * random_in_ball(&mut rng))
+                .collect();
+            let noise_m_s = rng.random_range(0.0..0.1) * SKIN / STEP_S;
+            let noise: Vec<DVec3> = (0..start.len())
+                .map(|_| noise_m_s * random_in_ball(&mut rng))
+                .collect();
+            if walk(&geometry, &start, &total, &noise) {
+                asked += 1;
+            } else {
+                kept += 1;
+            }
+        }
+        // Both branches were exercised.
+        assert!(kept > 20 && asked > 20, "kept {kept}, rebuilt {asked}");
+    }
+
+    fn random_in_ball(rng: &mut ChaCha8Rng) -> DVec3 {
+        loop {
+            let v = DVec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            let l = v.length();
+            if l > 0.1 && l <= 1.0 {
+                return v / l * rng.random_range(0.0..1.0);
             }
         }
     }

@@ -1,9 +1,11 @@
 //! The twin: one `step()` that runs named stages in order, each timed.
 //!
 //! Stages of a step:
-//! 1. `neighbours`: rebuild the Verlet list (and re-sort beads) when a bead moved half a skin;
-//! 2. `forces`: one stage per body force the scene names (gravity, centripetal);
-//! 3. `lid`: the lid's own dynamics before the contact solve (load, servo);
+//! 1. `forces`: one stage per body force the scene names (gravity, centripetal);
+//! 2. `lid`: the lid's own dynamics before the contact solve (load, servo);
+//! 3. `neighbours`: rebuild the Verlet list (and re-sort beads) when a pair outside it could
+//!    touch within this step (motion relative to the bed's common drift; see
+//!    [`crate::geometry::NeighbourList::needs_rebuild`]);
 //! 4. `detect`: contacts of this step and their restitution / speculative targets;
 //! 5. `solve`: Gauss-Seidel sweeps over the contacts (with the inertial lid as a body);
 //! 6. `record`: wall impulses, work and dissipation of the solved contacts;
@@ -206,9 +208,10 @@ impl Twin {
             friction_bead: scene.effects.bead_friction.as_ref().map(|f| f.coefficient),
             friction_wall: scene.effects.wall_friction.as_ref().map(|f| f.coefficient),
             friction_law: c.friction_law,
-            bounce_threshold_m_s: c.bounce_threshold_m_s,
+            // Fractions of the speed scale: set with the trough speed (`set_speed`).
+            bounce_threshold_m_s: 0.0,
             iterations: c.solver_iterations,
-            tolerance_m_s: c.solver_tolerance_m_s,
+            tolerance_m_s: 0.0,
             margin_m: 1e-3 * d,
             slop_m: c.overlap_slop * d,
             warm_start: c.warm_start,
@@ -275,6 +278,9 @@ impl Twin {
     pub fn set_speed(&mut self, speed_m_s: f64) -> Result<(), TwinError> {
         setpoint::check(SetpointKind::Speed, speed_m_s)?;
         self.speed_m_s = speed_m_s;
+        let scale_m_s = self.scene.speed_scale_m_s(speed_m_s);
+        self.settings.bounce_threshold_m_s = self.scene.contact.bounce_threshold * scale_m_s;
+        self.settings.tolerance_m_s = self.scene.contact.solver_tolerance * scale_m_s;
         let g = &self.geometry;
         let moving = self
             .scene
@@ -354,19 +360,6 @@ impl Twin {
         let mut clock = timing::Clock::start();
         let dt = self.settings.step_s;
 
-        if self
-            .neighbours
-            .needs_rebuild(&self.geometry, &self.beads.position_m)
-        {
-            let order = self
-                .neighbours
-                .sort_order(&self.geometry, &self.beads.position_m);
-            self.beads.permute(&order);
-            self.neighbours
-                .rebuild(&self.geometry, &self.beads.position_m);
-        }
-        clock.lap(&mut self.times.neighbours);
-
         if !self.forces.is_empty() {
             let (impulse, work) = forces::apply(
                 &self.forces,
@@ -381,6 +374,23 @@ impl Twin {
 
         let lid_velocity_before = self.lid_pre_solve();
         clock.lap(&mut self.times.lid);
+
+        // After the body forces: the test looks ahead with the velocities detection sees.
+        if self.neighbours.needs_rebuild(
+            &self.geometry,
+            &self.beads.position_m,
+            &self.beads.velocity_m_s,
+            dt,
+            self.settings.margin_m,
+        ) {
+            let order = self
+                .neighbours
+                .sort_order(&self.geometry, &self.beads.position_m);
+            self.beads.permute(&order);
+            self.neighbours
+                .rebuild(&self.geometry, &self.beads.position_m);
+        }
+        clock.lap(&mut self.times.neighbours);
 
         let max_speed_m_s = self.max_bead_speed_m_s();
         self.solver.detect(&DetectInput {
