@@ -440,11 +440,11 @@ impl StatedErrors {
 }
 
 fn listed(table: &TierTable, tier: &str) -> String {
-    let names: Vec<&str> = table
+    let names: Vec<String> = table
         .scenes
         .iter()
         .filter(|r| r.tiers.iter().any(|t| t.name == tier))
-        .map(|r| r.name.as_str())
+        .map(|r| format!("`{}` (hash {})", r.name, r.hash))
         .collect();
     if names.is_empty() {
         "none".into()
