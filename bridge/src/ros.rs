@@ -48,6 +48,42 @@ pub fn domain_id(value: Option<&str>) -> Result<u16, BridgeError> {
     }
 }
 
+/// Checks a namespace against the ROS 2 naming rules before any DDS starts: absolute (`/`
+/// first), tokens of letters, digits and underscores separated by single slashes, no token
+/// starting with a digit, no `__`, no trailing slash.
+pub fn check_namespace(namespace: &str) -> Result<(), BridgeError> {
+    let bad = |why: &str| {
+        Err(BridgeError::Usage(format!(
+            "--namespace {namespace:?}: {why} (ROS 2 names: /token/token, each token letters, \
+             digits and underscores, not starting with a digit)"
+        )))
+    };
+    let Some(rest) = namespace.strip_prefix('/') else {
+        return bad("must start with /");
+    };
+    if rest.is_empty() {
+        return Ok(());
+    }
+    for token in rest.split('/') {
+        if token.is_empty() {
+            return bad("has an empty token (`//` or a trailing /)");
+        }
+        if let Some(c) = token
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || *c == '_'))
+        {
+            return bad(&format!("has the character {c:?}"));
+        }
+        if token.starts_with(|c: char| c.is_ascii_digit()) {
+            return bad(&format!("token {token:?} starts with a digit"));
+        }
+        if token.contains("__") {
+            return bad(&format!("token {token:?} has a repeated underscore"));
+        }
+    }
+    Ok(())
+}
+
 /// The DDS domain and discovery networks from the environment, as `run`, `replay` and `hil`
 /// all read them.
 pub fn environment() -> Result<(u16, Option<Vec<IpAddr>>), BridgeError> {
@@ -229,5 +265,29 @@ mod tests {
         assert_eq!(domain_id(Some("42")).unwrap(), 42);
         assert!(domain_id(Some("233")).is_err());
         assert!(domain_id(Some("x")).is_err());
+    }
+}
+
+#[cfg(test)]
+mod namespace_tests {
+    use super::check_namespace;
+
+    #[test]
+    fn namespaces_follow_the_ros2_naming_rules() {
+        for good in ["/", "/sheartwin", "/rig_2/twin", "/_x"] {
+            assert!(check_namespace(good).is_ok(), "{good}");
+        }
+        for (bad, why) in [
+            ("bad", "must start with /"),
+            ("/1abc", "starts with a digit"),
+            ("/a//b", "empty token"),
+            ("/a/", "empty token"),
+            ("/a?b", "the character '?'"),
+            ("/a b", "the character ' '"),
+            ("/a__b", "repeated underscore"),
+        ] {
+            let e = check_namespace(bad).unwrap_err().to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
     }
 }

@@ -265,6 +265,7 @@ fn run_twin(
 /// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
 /// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
 pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
+    crate::ros::check_namespace(&args.namespace)?;
     let outputs: Vec<(&str, &std::path::Path)> = [
         ("--report", args.report.as_deref()),
         ("--plot", args.plot.as_deref()),

@@ -84,6 +84,31 @@ async fn within<T>(
         })
 }
 
+/// Resolves when the node has exited (it should only once the run is over).
+async fn exited(child: &mut NodeProcess) -> std::process::ExitStatus {
+    loop {
+        if let Some(Ok(Some(status))) = child.0.as_mut().map(|c| c.try_wait()) {
+            return status;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// `f` within `limit`, unless the node exits first.
+async fn while_alive<T>(
+    child: &mut NodeProcess,
+    what: &str,
+    limit: Duration,
+    f: impl std::future::Future<Output = T>,
+) -> Result<T, BridgeError> {
+    tokio::select! {
+        r = within(what, limit, f) => r,
+        status = exited(child) => Err(BridgeError::Node(format!(
+            "exited ({status}) before {what} (its own messages are above)"
+        ))),
+    }
+}
+
 fn received_setpoints(d: &DiagnosticArray) -> Option<u64> {
     d.status
         .iter()
@@ -202,7 +227,8 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
             // its first samples go to nobody.
             tokio::time::sleep(MATCH_SETTLE).await;
         };
-        within(
+        while_alive(
+            &mut child,
             "the twin node matching the controller",
             DISCOVERY_LIMIT,
             matched,
@@ -239,13 +265,15 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
                 }
             }
         };
-        within(
+        while_alive(
+            &mut child,
             "the twin node acknowledging the setpoints",
             DISCOVERY_LIMIT,
             handshake,
         )
         .await?;
-        let reply = within(
+        let reply = while_alive(
+            &mut child,
             "the resume service",
             DISCOVERY_LIMIT,
             resume.async_call_service(TriggerRequest::default()),

@@ -114,6 +114,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             )));
         }
     }
+    ros::check_namespace(&args.namespace)?;
     let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
