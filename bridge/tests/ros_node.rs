@@ -995,7 +995,10 @@ fn auto_states_its_choice_and_every_tier_publishes_the_table() {
     assert_every_channel_at_its_rate(&doc, 1.2, &scene);
     drop(node);
 
-    // The continuum tier, flat out: the same channels, and the same refusals.
+    // The continuum tier: the same channels, and the same refusals. Paced to wall time: flat
+    // out it would send its 50 samples in a burst of under a millisecond, and a burst that
+    // overflows the Python reader's socket waits for reliable resends the node's exit cuts
+    // short.
     let (probe, out) = env.probe(
         "continuum",
         &[
@@ -1009,15 +1012,7 @@ fn auto_states_its_choice_and_every_tier_publishes_the_table() {
             "speed:1.4@0.02",
         ],
     );
-    let mut node = env.node(&[
-        "--tier",
-        "continuum",
-        "--paused",
-        "--pace",
-        "fast",
-        "--duration",
-        "0.06",
-    ]);
+    let mut node = env.node(&["--tier", "continuum", "--paused", "--duration", "0.06"]);
     let doc = env.finish_probe(probe, &out, Duration::from_secs(120));
     let status = node.wait_timeout(Duration::from_secs(60));
     assert!(status.success(), "node: {status}\n{}", node.stderr_text());
