@@ -398,6 +398,15 @@ fn bad_csvs_are_refused_naming_row_and_column() {
         &[],
         &["row 7 (line 8)", "film_thickness_m", "not a finite number"],
     );
+    // A film thickness the wire's float32 turns into inf, and one below the floor.
+    for (name, value, needle) in [
+        ("huge.csv", "3.5e38", "float32"),
+        ("huger.csv", "1e308", "float32"),
+        ("below.csv", "-0.004", "negative film thickness"),
+    ] {
+        let bad = edited_excerpt(name, |t| set_cell(t, 7, 3, value));
+        assert_refused(&bad, &[], &["row 7 (line 8)", "film_thickness_m", needle]);
+    }
     let garbage = edited_excerpt("garbage.csv", |t| set_cell(t, 3, 5, "0.3x"));
     assert_refused(
         &garbage,

@@ -30,6 +30,9 @@ fn points(s: &Series, scale: f64, from_s: f64, to_s: f64) -> Vec<(f64, f64)> {
         .zip(&s.value)
         .filter(|(t, _)| **t >= from_s && **t <= to_s)
         .map(|(t, v)| (*t, v * scale))
+        // A non-finite value has no place on an axis (and an infinite range never ends
+        // drawing): it is left out of the figure; the comparison reports it.
+        .filter(|(_, v)| v.is_finite())
         .collect()
 }
 
@@ -80,11 +83,12 @@ pub fn draw(
             .iter()
             .chain(&b)
             .map(|p| p.1)
-            .chain(bands.iter().flat_map(|b| [b.2, b.3]));
+            .chain(bands.iter().flat_map(|b| [b.2, b.3]))
+            .filter(|v| v.is_finite());
         let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
-        if !lo.is_finite() {
+        if !(lo.is_finite() && hi.is_finite()) {
             continue;
         }
         let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);

@@ -286,6 +286,22 @@ pub fn read_trace(path: &Path, mapping: &Mapping) -> Result<Trace, BridgeError> 
                 Quantity::LoadSetpoint => {
                     check_input(value, LOAD_RANGE_PA, "Pa", "load").map_err(|r| at(&c.column, r))?
                 }
+                // A lid height: never below the floor, and a float32 on the wire
+                // (sensor_msgs/Range), which turns anything beyond 3.4e38 into inf.
+                Quantity::FilmThickness if value < 0.0 => {
+                    return Err(at(
+                        &c.column,
+                        format!("negative film thickness {value} m (a lid height above the floor)"),
+                    ))
+                }
+                Quantity::FilmThickness if value > f64::from(f32::MAX) => {
+                    return Err(at(
+                        &c.column,
+                        format!(
+                            "film thickness {value} m is beyond what the channel carries (a float32, at most 3.4e38)"
+                        ),
+                    ))
+                }
                 _ => {}
             }
             values.entry(c.quantity).or_default().push(value);
