@@ -44,7 +44,14 @@ fn bad_files_are_the_clear_errors_of_export() {
 #[test]
 fn bad_rate_remap_topics_and_start_are_refused() {
     let golden = Path::new(GOLDEN);
-    for rate in ["--rate=0", "--rate=-2", "--rate=nan", "--rate=inf"] {
+    for rate in [
+        "--rate=0",
+        "--rate=-2",
+        "--rate=nan",
+        "--rate=inf",
+        "--rate=1e-300",
+        "--rate=1e300",
+    ] {
         assert_refused(golden, &[rate], &["--rate"]);
     }
     assert_refused(golden, &["--rate", "fast"], &["--rate"]);
@@ -60,6 +67,9 @@ fn bad_rate_remap_topics_and_start_are_refused() {
     assert_refused(golden, &["--remap", "/nope:=/x"], &["/nope: no such topic"]);
     assert_refused(golden, &["--topics", "/nope"], &["/nope: no such topic"]);
     assert_refused(golden, &["--start", "10"], &["nothing to replay"]);
+    // Bounded: neither panics making a wall-clock duration.
+    assert_refused(golden, &["--delay", "1e300"], &["--delay", "[0, 1e6]"]);
+    assert_refused(golden, &["--start", "1e300"], &["--start", "[0, 1e6]"]);
 }
 
 #[test]

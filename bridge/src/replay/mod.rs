@@ -28,8 +28,8 @@ use crate::BridgeError;
 pub struct ReplayArgs {
     /// The log: a complete MCAP file (a run log, a record, an imported trace).
     pub file: PathBuf,
-    /// Playback speed: log time runs RATE times as fast as wall time (> 0; a large rate is
-    /// as good as flat out).
+    /// Playback speed: log time runs RATE times as fast as wall time (1e-6 to 1e6; a large
+    /// rate is as good as flat out).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
     /// Play the log again and again until Ctrl-C.
@@ -123,16 +123,25 @@ fn usage(text: String) -> BridgeError {
     BridgeError::Usage(text)
 }
 
-fn seconds(flag: &str, value: f64, zero_ok: bool) -> Result<(), BridgeError> {
-    if value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0)) {
+/// `value` in `[min, max]`: every time argument is bounded, so no wall-clock duration made
+/// from it can overflow.
+fn seconds(flag: &str, value: f64, min: f64, max: f64) -> Result<(), BridgeError> {
+    if value.is_finite() && (min..=max).contains(&value) {
         Ok(())
     } else {
-        let want = if zero_ok { ">= 0" } else { "> 0" };
         Err(usage(format!(
-            "{flag} {value}: must be a finite number {want}"
+            "{flag} {}: must be a finite number in [{}, {}]",
+            twin::number(value),
+            twin::number(min),
+            twin::number(max)
         )))
     }
 }
+
+/// The playback rate's range: a millionth of real time up to a million times it.
+const RATE_RANGE: (f64, f64) = (1e-6, 1e6);
+/// `--start` and `--delay`, s: up to about eleven days.
+const MAX_SECONDS: f64 = 1e6;
 
 /// `FROM:=TO` pairs; TO must be an absolute ROS 2 topic name.
 fn parse_remaps(remaps: &[String]) -> Result<BTreeMap<String, String>, BridgeError> {
@@ -168,9 +177,9 @@ fn clock_track() -> Track {
 
 /// Checks the whole file and the arguments and lays out what to publish.
 fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>, BridgeError> {
-    seconds("--rate", args.rate, false)?;
-    seconds("--start", args.start, true)?;
-    seconds("--delay", args.delay, true)?;
+    seconds("--rate", args.rate, RATE_RANGE.0, RATE_RANGE.1)?;
+    seconds("--start", args.start, 0.0, MAX_SECONDS)?;
+    seconds("--delay", args.delay, 0.0, MAX_SECONDS)?;
     let mut remaps = parse_remaps(&args.remaps)?;
     let summary = read::summary(path, bytes)?;
     let file_err = |reason: String| BridgeError::File {
