@@ -39,12 +39,7 @@ pub struct Recorded {
 }
 
 pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
-    if !(args.sim_time.is_finite() && args.sim_time > 0.0) {
-        return Err(BridgeError::Usage(format!(
-            "--sim-time {} must be a positive number of seconds",
-            args.sim_time
-        )));
-    }
+    crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
     let mut outputs = vec![("--mcap", args.mcap.as_path())];
     outputs.extend(args.samples_json.as_deref().map(|p| ("--samples-json", p)));
     crate::outputs::check(&outputs, &args.scene.inputs())?;

@@ -63,6 +63,21 @@ impl SceneArgs {
     }
 }
 
+/// A sim-time argument (`--sim-time`, `--duration`): finite, positive and at most
+/// [`twin::scene::MAX_SIM_TIME_S`], so no step count made from it saturates.
+pub fn check_sim_time(flag: &str, value_s: f64) -> Result<(), BridgeError> {
+    let max = twin::scene::MAX_SIM_TIME_S;
+    if value_s.is_finite() && value_s > 0.0 && value_s <= max {
+        Ok(())
+    } else {
+        Err(BridgeError::Usage(format!(
+            "{flag} {}: must be a number of seconds in (0, {}]",
+            twin::number(value_s),
+            twin::number(max)
+        )))
+    }
+}
+
 /// Reads `path` (or the built-in default when `None`) and applies the overrides.
 pub fn load_scene(path: Option<&Path>, sets: &[String]) -> Result<Scene, BridgeError> {
     let base = match path {

@@ -161,3 +161,25 @@ fn a_file_that_is_not_a_state_is_refused() {
         &["not a sheartwin state"],
     );
 }
+
+#[test]
+fn a_sim_time_that_runs_nothing_or_never_ends_is_refused() {
+    for (value, needle) in [
+        ("1e-300", "nothing would run"),
+        ("1e300", "(0, 1e8]"),
+        ("0", "(0, 1e8]"),
+    ] {
+        assert_refused(
+            &[
+                "simulate",
+                "--scene",
+                "scenes/small.toml",
+                "--tier",
+                "continuum",
+                "--sim-time",
+                value,
+            ],
+            &["--sim-time", needle],
+        );
+    }
+}

@@ -31,12 +31,7 @@ pub struct SimulateArgs {
 
 pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     let scene = args.scene.scene()?;
-    if !(args.sim_time.is_finite() && args.sim_time > 0.0) {
-        return Err(BridgeError::Usage(format!(
-            "--sim-time {} must be a positive number of seconds",
-            args.sim_time
-        )));
-    }
+    bridge::scene_file::check_sim_time("--sim-time", args.sim_time)?;
     let outputs: Vec<(&str, &std::path::Path)> = [
         ("--json", args.json.as_deref()),
         ("--save-state", args.save_state.as_deref()),
@@ -47,6 +42,13 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     bridge::outputs::check(&outputs, &args.scene.inputs())?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;
+    if steps == 0 {
+        return Err(BridgeError::Usage(format!(
+            "--sim-time {}: shorter than half the engine's period ({} s), so nothing would run",
+            twin::number(args.sim_time),
+            twin::number(engine.period_s())
+        )));
+    }
     eprintln!(
         "{}; {}: {} periods of {:e} s",
         twin::engine::describe(engine.as_ref()),

@@ -108,11 +108,7 @@ pub const FLUSH: Duration = Duration::from_millis(300);
 /// Runs the node until Ctrl-C, the end of `--duration` or a fatal error.
 pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(BridgeError::Usage(format!(
-                "--duration {d}: must be a positive number of seconds"
-            )));
-        }
+        crate::scene_file::check_sim_time("--duration", d)?;
     }
     ros::check_namespace(&args.namespace)?;
     let (domain, networks) = ros::environment()?;
