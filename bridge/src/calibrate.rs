@@ -139,8 +139,10 @@ pub fn run(
     args: &CalibrateArgs,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Calibration, CalibrationReport), BridgeError> {
-    let mut outputs = vec![("--out", args.out.as_path())];
-    outputs.extend(args.report.as_deref().map(|p| ("--report", p)));
+    let outputs = crate::outputs::given(&[
+        ("--out", Some(args.out.as_path())),
+        ("--report", args.report.as_deref()),
+    ]);
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     for (name, v) in [

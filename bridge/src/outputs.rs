@@ -9,6 +9,14 @@ use std::path::Path;
 
 use crate::BridgeError;
 
+/// The paths of optional arguments that were given, by flag: what [`check`] takes.
+pub fn given<'a>(paths: &[(&'static str, Option<&'a Path>)]) -> Vec<(&'static str, &'a Path)> {
+    paths
+        .iter()
+        .filter_map(|(flag, p)| p.map(|p| (*flag, p)))
+        .collect()
+}
+
 /// Checks each output `(flag, path)` against the inputs `(flag, path)`.
 pub fn check(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<(), BridgeError> {
     for (flag, out) in outputs {

@@ -40,8 +40,10 @@ pub struct Recorded {
 
 pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
     crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
-    let mut outputs = vec![("--mcap", args.mcap.as_path())];
-    outputs.extend(args.samples_json.as_deref().map(|p| ("--samples-json", p)));
+    let outputs = crate::outputs::given(&[
+        ("--mcap", Some(args.mcap.as_path())),
+        ("--samples-json", args.samples_json.as_deref()),
+    ]);
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;

@@ -32,14 +32,11 @@ pub struct SceneArgs {
 impl SceneArgs {
     /// The files it reads, for [`crate::outputs::check`].
     pub fn inputs(&self) -> Vec<(&'static str, &Path)> {
-        [
+        crate::outputs::given(&[
             ("--scene", self.scene.as_deref()),
             ("--load-state", self.load_state.as_deref()),
             ("--calibration", self.tier.calibration.as_deref()),
-        ]
-        .into_iter()
-        .filter_map(|(flag, p)| p.map(|p| (flag, p)))
-        .collect()
+        ])
     }
 
     /// The scene: `--scene` (or the default) with the `--set` overrides.

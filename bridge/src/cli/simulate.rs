@@ -32,13 +32,10 @@ pub struct SimulateArgs {
 pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     let scene = args.scene.scene()?;
     bridge::scene_file::check_sim_time("--sim-time", args.sim_time)?;
-    let outputs: Vec<(&str, &std::path::Path)> = [
+    let outputs = bridge::outputs::given(&[
         ("--json", args.json.as_deref()),
         ("--save-state", args.save_state.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
-    .collect();
+    ]);
     bridge::outputs::check(&outputs, &args.scene.inputs())?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
     let steps = (args.sim_time / engine.period_s()).round() as u64;

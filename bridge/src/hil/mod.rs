@@ -266,18 +266,17 @@ fn run_twin(
 /// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
 pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
     crate::ros::check_namespace(&args.namespace)?;
-    let outputs: Vec<(&str, &std::path::Path)> = [
+    let outputs = crate::outputs::given(&[
         ("--report", args.report.as_deref()),
         ("--plot", args.plot.as_deref()),
         ("--mcap", args.mcap.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
-    .collect();
+    ]);
     let mut inputs = args.scene.inputs();
-    inputs.push(("--trace", args.trace.as_path()));
-    inputs.extend(args.tolerance.as_deref().map(|p| ("--tolerance", p)));
-    inputs.extend(args.compare_log.as_deref().map(|p| ("--compare-log", p)));
+    inputs.extend(crate::outputs::given(&[
+        ("--trace", Some(args.trace.as_path())),
+        ("--tolerance", args.tolerance.as_deref()),
+        ("--compare-log", args.compare_log.as_deref()),
+    ]));
     crate::outputs::check(&outputs, &inputs)?;
     let trace = Trace::read(&args.trace)?;
     let tolerance = match &args.tolerance {

@@ -82,9 +82,11 @@ pub struct Imported {
 }
 
 pub fn run(args: &ImportArgs) -> Result<Imported, BridgeError> {
-    let mut inputs = vec![("CSV", args.csv.as_path())];
-    inputs.extend(args.map.as_deref().map(|p| ("--map", p)));
-    inputs.extend(args.provenance.as_deref().map(|p| ("--provenance", p)));
+    let inputs = crate::outputs::given(&[
+        ("CSV", Some(args.csv.as_path())),
+        ("--map", args.map.as_deref()),
+        ("--provenance", args.provenance.as_deref()),
+    ]);
     crate::outputs::check(&[("--out", &args.out)], &inputs)?;
     let mapping = Mapping::load(args.map.as_deref())?;
     let meta = parse_meta(&args.meta)?;

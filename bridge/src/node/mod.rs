@@ -114,13 +114,10 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
-    let outputs: Vec<(&str, &std::path::Path)> = [
+    let outputs = crate::outputs::given(&[
         ("--mcap", args.mcap.as_deref()),
         ("--handoff-log", args.handoff_log.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, p)| p.map(|p| (flag, p)))
-    .collect();
+    ]);
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (engine, choice) = args.scene.engine(&scene, TierName::Auto)?;
