@@ -12,7 +12,7 @@
 //! 5. the tools on top: [`record`], [`export`], [`import`], [`replay`], [`hil`].
 //!
 //! [`scene_file`] loads scenes, checkpoints and engines for all of them, on the tier
-//! [`tiers`] chooses ([`calibrate`] makes the surrogate's calibrations); [`BridgeError`] is
+//! [`tiers`] chooses ([`calibrate`] makes the surrogate's calibrations, [`study`] measures what accuracy costs in time); [`BridgeError`] is
 //! the crate's one error type. Library code returns errors and results; only the front end
 //! prints (the node echoes its `/rosout` log to stderr, as a node's logger does).
 
@@ -28,6 +28,7 @@ pub mod record;
 pub mod replay;
 pub mod ros;
 pub mod scene_file;
+pub mod study;
 pub mod tiers;
 pub mod wire;
 

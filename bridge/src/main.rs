@@ -40,6 +40,9 @@ enum Command {
     Hil(hil::HilArgs),
     /// Calibrate the surrogate tier from particle runs of a scene (writes the calibration).
     Calibrate(bridge::calibrate::CalibrateArgs),
+    /// Measure what accuracy costs in time: a study's runs against its reference, locally
+    /// or as Slurm arrays, and its report (table, findings, figures).
+    Study(bridge::study::StudyArgs),
     /// Publish an MCAP log on ROS 2 again, paced by its log time, with /clock (like `ros2 bag play --clock`).
     Replay(replay::ReplayArgs),
 }
@@ -88,6 +91,7 @@ fn main() {
         Some(Command::Hil(args)) => hil_run(args),
         Some(Command::Replay(args)) => replay_run(args),
         Some(Command::Calibrate(args)) => calibrate_run(args),
+        Some(Command::Study(args)) => cli::study::run(args),
         // The main job: the ROS 2 node on the default scene.
         None => run(node::RunArgs::main_job()),
     };

@@ -4,3 +4,4 @@
 pub mod continuum;
 pub mod figure;
 pub mod simulate;
+pub mod study;

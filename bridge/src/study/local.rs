@@ -1,0 +1,129 @@
+//! `sheartwin study --jobs N`: the tasks a study still needs, each as its own process (the
+//! same `--task` a Slurm array runs), `N` measuring runs at a time, then the timing runs one
+//! at a time so that no run is timed beside another.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use super::plan::{Plan, Task};
+use super::task::Layout;
+use crate::BridgeError;
+
+/// Where a local study stands, for a progress bar.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub done: usize,
+    pub running: usize,
+    pub left: usize,
+    pub elapsed_s: f64,
+    /// Estimated wall time left, s, from the tasks done so far (`None` before the first).
+    pub eta_s: Option<f64>,
+}
+
+/// How a local study went.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub cached: usize,
+    pub ran: usize,
+    /// Tasks that failed, with their log file.
+    pub failed: Vec<(usize, PathBuf)>,
+}
+
+/// The task indices whose result is not on disk yet.
+pub fn missing(plan: &Plan, layout: &Layout) -> Vec<usize> {
+    (0..plan.tasks())
+        .filter(|&k| layout.result_of(plan, k).is_some_and(|p| !p.exists()))
+        .collect()
+}
+
+/// Runs every missing task of `plan` with `exe study STUDY --out ROOT --task K`.
+pub fn run(
+    exe: &Path,
+    study_file: &Path,
+    plan: &Plan,
+    layout: &Layout,
+    jobs: usize,
+    progress: &dyn Fn(Progress),
+) -> Result<Outcome, BridgeError> {
+    layout.create()?;
+    let todo = missing(plan, layout);
+    let cached = plan.tasks() - todo.len();
+    let (runs, timings): (Vec<usize>, Vec<usize>) = todo
+        .iter()
+        .partition(|&&k| matches!(plan.task(k), Some(Task::Run(_))));
+    let started = Instant::now();
+    let total = todo.len();
+    let mut done = 0;
+    let mut failed = Vec::new();
+    let report = |done: usize, running: usize| {
+        let elapsed_s = started.elapsed().as_secs_f64();
+        progress(Progress {
+            done,
+            running,
+            left: total - done - running,
+            elapsed_s,
+            eta_s: (done > 0).then(|| elapsed_s / done as f64 * (total - done) as f64),
+        })
+    };
+    for (batch, width) in [(runs, jobs.max(1)), (timings, 1)] {
+        let mut queue = batch.into_iter();
+        let mut running: Vec<(usize, Child, PathBuf)> = Vec::new();
+        loop {
+            while running.len() < width {
+                let Some(k) = queue.next() else { break };
+                let log = layout.logs().join(format!("task-{k}.log"));
+                let child = spawn(exe, study_file, &layout.root, k, &log)?;
+                running.push((k, child, log));
+            }
+            if running.is_empty() {
+                break;
+            }
+            report(done, running.len());
+            std::thread::sleep(Duration::from_millis(50));
+            let mut still = Vec::new();
+            for (k, mut child, log) in running {
+                match child.try_wait() {
+                    Ok(Some(status)) => {
+                        done += 1;
+                        if !status.success() {
+                            failed.push((k, log));
+                        }
+                    }
+                    Ok(None) => still.push((k, child, log)),
+                    Err(e) => return Err(BridgeError::io(&log, e)),
+                }
+            }
+            running = still;
+        }
+    }
+    report(done, 0);
+    Ok(Outcome {
+        cached,
+        ran: total,
+        failed,
+    })
+}
+
+fn spawn(
+    exe: &Path,
+    study: &Path,
+    root: &Path,
+    k: usize,
+    log: &Path,
+) -> Result<Child, BridgeError> {
+    let out = std::fs::File::create(log).map_err(|e| BridgeError::io(log, e))?;
+    let err = out.try_clone().map_err(|e| BridgeError::io(log, e))?;
+    Command::new(exe)
+        .arg("study")
+        .arg(study)
+        .arg("--out")
+        .arg(root)
+        .arg("--task")
+        .arg(k.to_string())
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .map_err(|e| BridgeError::io(exe, e))
+}
