@@ -53,6 +53,7 @@ pub fn run(
         .iter()
         .partition(|&&k| matches!(plan.task(k), Some(Task::Run(_))));
     let started = Instant::now();
+    let plan_hash = plan.hash();
     let total = todo.len();
     let mut done = 0;
     let mut failed = Vec::new();
@@ -73,7 +74,7 @@ pub fn run(
             while running.len() < width {
                 let Some(k) = queue.next() else { break };
                 let log = layout.logs().join(format!("task-{k}.log"));
-                let child = spawn(exe, study_file, &layout.root, k, &log)?;
+                let child = spawn(exe, study_file, &layout.root, k, &plan_hash, &log)?;
                 running.push((k, child, log));
             }
             if running.is_empty() {
@@ -110,6 +111,7 @@ fn spawn(
     study: &Path,
     root: &Path,
     k: usize,
+    plan_hash: &str,
     log: &Path,
 ) -> Result<Child, BridgeError> {
     let out = std::fs::File::create(log).map_err(|e| BridgeError::io(log, e))?;
@@ -121,6 +123,8 @@ fn spawn(
         .arg(root)
         .arg("--task")
         .arg(k.to_string())
+        .arg("--plan-hash")
+        .arg(plan_hash)
         .stdin(Stdio::null())
         .stdout(out)
         .stderr(err)

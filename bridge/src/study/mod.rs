@@ -46,6 +46,10 @@ pub struct StudyArgs {
     /// Slurm array task runs).
     #[arg(long, value_name = "K", conflicts_with_all = ["plan", "emit", "collect"])]
     pub task: Option<usize>,
+    /// With --task: refuse unless the study's plan has this hash (what `--jobs` and the
+    /// Slurm scripts pass, so a study file edited after they started cannot mismatch tasks).
+    #[arg(long, value_name = "HASH", requires = "task")]
+    pub plan_hash: Option<String>,
     /// Where to write the report (default OUT/report).
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
@@ -121,6 +125,15 @@ pub fn run(
         return Ok(Done::Plan(plan_text(&study, args.jobs)));
     }
     if let Some(k) = args.task {
+        if let Some(expected) = &args.plan_hash {
+            let found = study.plan.hash();
+            if &found != expected {
+                return Err(BridgeError::Usage(format!(
+                    "--plan-hash {expected}: the study's plan is now {found}: {} changed since the tasks were started; start the study again",
+                    args.study.display()
+                )));
+            }
+        }
         task::execute(&study.plan, &study.layout, k)?;
         return Ok(Done::Task);
     }

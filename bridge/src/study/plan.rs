@@ -248,6 +248,18 @@ impl Plan {
         }
     }
 
+    /// A digest of every task's key in order: a task index means the same task only
+    /// under the same plan hash.
+    pub fn hash(&self) -> String {
+        let keys: Vec<&str> = self
+            .runs
+            .iter()
+            .map(|r| r.key.as_str())
+            .chain(self.timings.iter().map(|t| t.key.as_str()))
+            .collect();
+        hash(&keys)
+    }
+
     pub fn tasks(&self) -> usize {
         self.runs.len() + self.timings.len()
     }

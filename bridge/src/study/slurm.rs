@@ -47,7 +47,8 @@ pub fn emit(
              #SBATCH --array={array}{extra}\n\
              #SBATCH --output={logs}/slurm-%A_%a.log\n\
              set -euo pipefail\n\
-             exec {exe} study {study} --out {root} --task \"$SLURM_ARRAY_TASK_ID\"\n",
+             exec {exe} study {study} --out {root} --task \"$SLURM_ARRAY_TASK_ID\" --plan-hash {hash}\n",
+            hash = plan.hash(),
             count = tasks.len(),
             array = ranges(tasks),
             logs = quote(&root.join("logs")),

@@ -1,0 +1,274 @@
+//! `sheartwin study` end to end on a tiny study (`tests/studies/tiny.toml`: the small scene,
+//! one point, two knobs, milliseconds of sim time): plan, runs, report, figures, cache hits,
+//! resume after a killed run, refusals. The Slurm path is tested by tests/slurm/ on a real
+//! one-node cluster.
+
+mod common;
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{assert_refused, path_str, repo, scratch, sheartwin, stderr};
+
+fn tiny() -> PathBuf {
+    repo().join("bridge/tests/studies/tiny.toml")
+}
+
+fn study_dir(name: &str) -> PathBuf {
+    let dir = scratch("study", name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn results(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir.join("results"))
+        .map(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "json"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// "sheartwin: N tasks run, M cached" of a study's output.
+fn ran_and_cached(text: &str) -> (usize, usize) {
+    let line = text
+        .lines()
+        .find(|l| l.contains("tasks run"))
+        .unwrap_or_else(|| panic!("no task count in:\n{text}"));
+    let numbers: Vec<usize> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    (numbers[0], numbers[1])
+}
+
+#[test]
+fn a_tiny_study_runs_reports_and_is_cached_the_second_time() {
+    let dir = study_dir("whole");
+    let plan = sheartwin(&[
+        "study",
+        path_str(&tiny()),
+        "--out",
+        path_str(&dir),
+        "--plan",
+    ]);
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let text = String::from_utf8_lossy(&plan.stdout).to_string();
+    assert!(
+        text.contains("5 measuring runs, 4 timing runs, 1 skipped"),
+        "{text}"
+    );
+    assert!(text.contains("estimated CPU time"), "{text}");
+    assert!(
+        text.contains("effects=no side walls")
+            && text.contains("effects.centripetal needs side walls"),
+        "the refused combination is listed with its reason:\n{text}"
+    );
+    assert!(results(&dir).is_empty(), "--plan ran something");
+
+    let first = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    assert_eq!(ran_and_cached(&stderr(&first)), (9, 0));
+    assert_eq!(results(&dir).len(), 9);
+
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/study.json")).unwrap())
+            .unwrap();
+    let cases = report["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 4, "reference, two steps, one effect");
+    for case in cases {
+        let rtf = case["real_time_factor"].as_f64().unwrap();
+        assert!(rtf > 0.0 && rtf.is_finite(), "{case}");
+        let film = &case["channels"]["film_thickness_m"];
+        // Relative to a reference of about 4.6 mm: an error, not a raw value.
+        assert!(film["relative"].as_f64().unwrap().abs() < 0.5, "{film}");
+        assert!(film["resolution"].as_f64().unwrap() > 0.0, "{film}");
+    }
+    // A coarser step costs less wall time per simulated second than the reference.
+    let rtf_of = |label: &str| {
+        cases.iter().find(|c| c["label"] == label).unwrap()["real_time_factor"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(rtf_of("step=1e-5") > rtf_of("reference"));
+    let reference = &report["references"][0];
+    assert_eq!(reference["seeds"], 2);
+    assert!(
+        reference["channels"]["shear_stress_pa.top"]["seed_sd"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let md = std::fs::read_to_string(dir.join("report/study.md")).unwrap();
+    assert!(
+        md.contains("| step=5e-6 |") && md.contains("## Findings"),
+        "{md}"
+    );
+    for png in [
+        "error_worst.png",
+        "error_shear_stress_pa_top.png",
+        "profiles_U2.0.png",
+    ] {
+        let bytes = std::fs::read(dir.join("report").join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{png}");
+    }
+
+    let second = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
+    assert!(second.status.success(), "{}", stderr(&second));
+    assert_eq!(ran_and_cached(&stderr(&second)), (0, 9));
+    let again = std::fs::read_to_string(dir.join("report/study.json")).unwrap();
+    let again: serde_json::Value = serde_json::from_str(&again).unwrap();
+    assert_eq!(
+        again["cases"], report["cases"],
+        "a cached study reports the same"
+    );
+}
+
+#[test]
+fn a_killed_study_resumes_running_only_what_is_missing() {
+    let dir = study_dir("killed");
+    // In a process group of its own, so the kill takes its task processes too, as a
+    // Ctrl-C on a terminal or a killed job does.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args([
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(&dir),
+            "--jobs",
+            "1",
+        ])
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while results(&dir).is_empty() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no result appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let group = format!("-{}", child.id());
+    let killed = Command::new("kill")
+        .args(["-KILL", "--", &group])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    child.wait().unwrap();
+    let kept = results(&dir).len();
+    assert!((1..9).contains(&kept), "{kept} results after the kill");
+    let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));
+    assert!(dir.join("report/study.json").exists());
+}
+
+#[test]
+fn single_tasks_run_as_a_scheduler_runs_them_and_collect_waits_for_all() {
+    let dir = study_dir("tasks");
+    let o = sheartwin(&[
+        "study",
+        path_str(&tiny()),
+        "--out",
+        path_str(&dir),
+        "--task",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(results(&dir).len(), 1);
+    assert_refused(
+        &sheartwin(&[
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(&dir),
+            "--collect",
+        ]),
+        &["not complete", "8 of 9 tasks"],
+    );
+    assert_refused(
+        &sheartwin(&[
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(&dir),
+            "--task",
+            "9",
+        ]),
+        &["--task 9", "9 tasks"],
+    );
+    assert_refused(
+        &sheartwin(&[
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(&dir),
+            "--task",
+            "0",
+            "--plan-hash",
+            "0000",
+        ]),
+        &["--plan-hash 0000", "changed since"],
+    );
+    let emitted = sheartwin(&[
+        "study",
+        path_str(&tiny()),
+        "--out",
+        path_str(&dir),
+        "--emit",
+        "slurm",
+    ]);
+    assert!(emitted.status.success(), "{}", stderr(&emitted));
+    let runs = std::fs::read_to_string(dir.join("slurm/runs.sbatch")).unwrap();
+    // Task 1 is done: the array holds the other measuring runs only.
+    assert!(runs.contains("#SBATCH --array=0,2-4\n"), "{runs}");
+    let timing = std::fs::read_to_string(dir.join("slurm/timing.sbatch")).unwrap();
+    assert!(timing.contains("#SBATCH --array=5-8%1\n"), "{timing}");
+    let submit = std::fs::read_to_string(dir.join("slurm/submit.sh")).unwrap();
+    assert!(submit.contains("--dependency=afterok:$runs"), "{submit}");
+}
+
+#[test]
+fn bad_study_files_name_the_field() {
+    let cases: [(&str, &[&str]); 5] = [
+        ("name = \"x\"\nfoo = 1\n", &["unknown field `foo`"]),
+        (
+            "name = \"x\"\npoints = []\n[reference]\nseeds = [1]\n[measure]\nprepare_s = 0\nwarmup_s = 0\nwindow_s = 0.01\n",
+            &["points", "at least one"],
+        ),
+        (
+            "name = \"x\"\n[reference]\nseeds = [1]\n[measure]\nprepare_s = 0\nwarmup_s = 0\nwindow_s = -1\n[[points]]\nlabel = \"a\"\n",
+            &["measure.window_s", "(0, 100]"],
+        ),
+        (
+            "name = \"x\"\n[reference]\nseeds = [1]\n[measure]\nprepare_s = 0\nwarmup_s = 0\nwindow_s = 0.01\n[[points]]\nlabel = \"a\"\n[[knobs]]\nname = \"step\"\nvalues = [1e-6]\n",
+            &["knobs.step", "needs the knob's `field`"],
+        ),
+        (
+            "name = \"x\"\ncross = [[\"step\", \"nope\"]]\n[reference]\nseeds = [1]\n[measure]\nprepare_s = 0\nwarmup_s = 0\nwindow_s = 0.01\n[[points]]\nlabel = \"a\"\n[[knobs]]\nname = \"step\"\nfield = \"time.step_s\"\nvalues = [1e-6]\n",
+            &["no knob is named \"nope\""],
+        ),
+    ];
+    for (k, (text, needles)) in cases.iter().enumerate() {
+        let path = scratch("study", &format!("bad{k}.toml"));
+        std::fs::write(&path, text).unwrap();
+        assert_refused(&sheartwin(&["study", path_str(&path), "--plan"]), needles);
+    }
+    // A reference the scene refuses at a point is an error, not a skipped case.
+    let path = scratch("study", "badpoint.toml");
+    std::fs::write(
+        &path,
+        "name = \"x\"\n[reference]\nseeds = [1]\n[measure]\nprepare_s = 0\nwarmup_s = 0\nwindow_s = 0.01\n[[points]]\nlabel = \"fast\"\nset = [\"drive.speed_m_s=1e9\"]\n",
+    )
+    .unwrap();
+    assert_refused(
+        &sheartwin(&["study", path_str(&path), "--plan"]),
+        &["point \"fast\"", "drive.speed_m_s"],
+    );
+}
