@@ -257,23 +257,20 @@ impl TierArgs {
         };
         choice.asked = asked;
         if !choice.holds(&table) {
-            choice.keeps_up = self
-                .auto(scene, &table, None)
-                .ok()
-                .map(|(_, c)| c)
-                .filter(|c| c.holds(&table))
-                .map(|c| (c.name().to_string(), c.real_time_factor.unwrap_or(f64::NAN)));
+            // From the table alone: naming the tier that would keep up builds nothing.
+            choice.keeps_up = self.auto_order(scene, &table).into_iter().find_map(|name| {
+                table
+                    .real_time_factor(scene, name.name())
+                    .filter(|r| *r >= table.headroom)
+                    .map(|r| (name.name().to_string(), r))
+            });
         }
         Ok((engine, choice))
     }
 
-    fn auto(
-        &self,
-        scene: &Scene,
-        table: &TierTable,
-        checkpoint: Option<&Checkpoint>,
-    ) -> Result<(Box<dyn Engine>, TierChoice), BridgeError> {
-        // Reference first; then by largest stated error, unstated last.
+    /// The order auto tries the tiers in: the reference first; then from the smallest
+    /// largest-channel stated error (the most accurate) up, unstated last.
+    fn auto_order(&self, scene: &Scene, table: &TierTable) -> Vec<TierName> {
         let mut order: Vec<(TierName, Option<f64>)> =
             [TierName::Live, TierName::Surrogate, TierName::Continuum]
                 .into_iter()
@@ -285,8 +282,19 @@ impl TierArgs {
             (None, Some(_)) => std::cmp::Ordering::Greater,
             (None, None) => std::cmp::Ordering::Equal,
         });
+        std::iter::once(TierName::Reference)
+            .chain(order.into_iter().map(|o| o.0))
+            .collect()
+    }
+
+    fn auto(
+        &self,
+        scene: &Scene,
+        table: &TierTable,
+        checkpoint: Option<&Checkpoint>,
+    ) -> Result<(Box<dyn Engine>, TierChoice), BridgeError> {
         let mut tried = Vec::new();
-        for name in std::iter::once(TierName::Reference).chain(order.into_iter().map(|o| o.0)) {
+        for name in self.auto_order(scene, table) {
             let rtf = table.real_time_factor(scene, name.name());
             if !rtf.is_some_and(|r| r >= table.headroom) {
                 tried.push(format!(

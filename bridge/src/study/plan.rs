@@ -187,10 +187,12 @@ impl Plan {
     ) -> Result<(), String> {
         let m = &study.measure;
         let knob_sets: Vec<String> = settings.iter().flat_map(|s| s.set.clone()).collect();
-        let shaping: Vec<String> = knob_sets
+        // A setting that changes the bed goes to the bed whole: its overrides may only hold
+        // together (side walls off needs the curvature force off too).
+        let shaping: Vec<String> = settings
             .iter()
-            .filter(|s| shapes_bed(s))
-            .cloned()
+            .filter(|s| s.set.iter().any(|o| shapes_bed(o)))
+            .flat_map(|s| s.set.clone())
             .collect();
         let mut seed_set = vec![format!("seed={seed}")];
         seed_set.extend(shaping);
@@ -321,7 +323,7 @@ fn combinations(study: &StudyFile) -> Result<Vec<Vec<Setting>>, BridgeError> {
 }
 
 /// Overrides that change the bed itself (its geometry, inventory or walls): a run with one
-/// gets a bed of its own, prepared at the reference settings with that override.
+/// gets a bed of its own, prepared at the reference settings with that override's setting.
 fn shapes_bed(set: &str) -> bool {
     let key = set.split('=').next().unwrap_or("").trim();
     [
