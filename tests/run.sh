@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: Rust unit, integration and physics tests (optimised test profile),
-# then the ROS 2 tests against a real rclpy installed from PyPI wheels.
+# then the ROS 2 tests against a real rclpy installed from PyPI wheels, the MCAP logs against
+# other people's readers, and the Slurm harness on a one-node cluster.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --all-targets
@@ -41,3 +42,8 @@ rm -rf "$scratch"
 scratch=$(mktemp -d)
 unshare -n -- sh -c "ip link set lo up && sh tests/mcap/run_log.sh '$target_dir/debug/sheartwin' '$scratch'"
 rm -rf "$scratch"
+
+# Slurm: a one-node cluster (munged, slurmctld, slurmd, all in a scratch directory) started by the
+# test in its own private network namespace with only loopback up, as the DDS tests are, runs a
+# small job array, a throttled array after it, and one with a failing task.
+bash tests/slurm/smoke.sh
