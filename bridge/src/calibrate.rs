@@ -30,6 +30,7 @@ use twin::{DaqSample, Scene, SetpointKind, Tier, Twin};
 
 use crate::mcap_log::VERSION;
 use crate::scene_file::SceneArgs;
+use crate::stop::Stop;
 use crate::BridgeError;
 
 /// Hash of the physics code (`twin/src`) this binary was built from.
@@ -134,11 +135,14 @@ enum Done {
     },
 }
 
-/// Runs the particle runs, fits, writes the calibration; returns it with its report.
+/// Runs the particle runs, fits, writes the calibration; returns it with its report. A
+/// signal stops the runs and writes nothing (a fit needs every run):
+/// [`BridgeError::Interrupted`].
 pub fn run(
     args: &CalibrateArgs,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Calibration, CalibrationReport), BridgeError> {
+    let stop = crate::stop::install()?;
     let outputs = crate::outputs::given(&[
         ("--out", Some(args.out.as_path())),
         ("--report", args.report.as_deref()),
@@ -220,9 +224,14 @@ pub fn run(
     std::thread::scope(|s| {
         for _ in 0..args.jobs.min(total) {
             s.spawn(|| loop {
+                if stop.signal().is_some() {
+                    break;
+                }
                 let k = next.fetch_add(1, Ordering::SeqCst);
                 let Some(job) = jobs.get(k) else { break };
-                let done = run_job(&scene, args, job);
+                let Some(done) = run_job(&scene, args, job, stop).transpose() else {
+                    break;
+                };
                 let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
                 progress(&format!(
                     "sheartwin calibrate: {n}/{total} runs ({} s wall)",
@@ -233,6 +242,15 @@ pub fn run(
         }
     });
     let mut results = results.into_inner().expect("no panic");
+    if let Some(signal) = stop.signal() {
+        return Err(BridgeError::Interrupted {
+            signal,
+            what: format!(
+                "{} of {total} runs done; nothing written (the fit needs every run)",
+                results.len()
+            ),
+        });
+    }
     results.sort_by_key(|(k, _)| *k);
 
     let mut runs = Vec::new();
@@ -358,7 +376,29 @@ fn at_point(scene: &Scene, p: OperatingPoint, warmup_s: f64) -> Result<Scene, Br
     Ok(scene.with_overrides(&overrides)?)
 }
 
-fn run_job(scene: &Scene, args: &CalibrateArgs, job: &Job) -> Result<Done, BridgeError> {
+/// `twin.advance(steps)` in slices, so that a signal stops it within milliseconds (`None`).
+fn advance(twin: &mut Twin, steps: u64, stop: Stop) -> Option<Vec<DaqSample>> {
+    const SLICE: u64 = 100;
+    let mut samples = Vec::new();
+    let mut left = steps;
+    while left > 0 {
+        if stop.signal().is_some() {
+            return None;
+        }
+        let n = left.min(SLICE);
+        samples.extend(twin.advance(n));
+        left -= n;
+    }
+    Some(samples)
+}
+
+/// One run; `None` when a signal stopped it.
+fn run_job(
+    scene: &Scene,
+    args: &CalibrateArgs,
+    job: &Job,
+    stop: Stop,
+) -> Result<Option<Done>, BridgeError> {
     match job {
         Job::Steady {
             label,
@@ -371,15 +411,17 @@ fn run_job(scene: &Scene, args: &CalibrateArgs, job: &Job) -> Result<Done, Bridg
             let steps = scene
                 .steps_in(args.warmup_s + args.window_s)
                 .unwrap_or_default();
-            twin.advance(steps);
+            if advance(&mut twin, steps, stop).is_none() {
+                return Ok(None);
+            }
             let summary = Engine::summary(&twin);
             let stats = Channel::ALL
                 .into_iter()
                 .filter_map(|c| channel_stats(&summary, c).map(|s| (c, s)));
-            Ok(Done::Steady {
+            Ok(Some(Done::Steady {
                 run: SteadyRun::from_stats(label, *point, stats, scene.measure.block_s),
                 held_out: *held_out,
-            })
+            }))
         }
         Job::Step {
             label,
@@ -391,7 +433,10 @@ fn run_job(scene: &Scene, args: &CalibrateArgs, job: &Job) -> Result<Done, Bridg
             scene.seed += 1000 * (seed_offset + 1);
             let mut twin = Twin::new(&scene)?;
             twin.set_threads(1)?;
-            let mut samples = twin.advance(scene.steps_in(args.warmup_s).unwrap_or_default());
+            let steps = scene.steps_in(args.warmup_s).unwrap_or_default();
+            let Some(mut samples) = advance(&mut twin, steps, stop) else {
+                return Ok(None);
+            };
             // Only what changes steps: a speed step keeps the load and the other way round.
             if after.speed_m_s != before.speed_m_s {
                 twin.apply(SetpointKind::Speed, after.speed_m_s)?;
@@ -399,13 +444,17 @@ fn run_job(scene: &Scene, args: &CalibrateArgs, job: &Job) -> Result<Done, Bridg
             if after.load_pa != before.load_pa {
                 twin.apply(SetpointKind::Load, after.load_pa)?;
             }
-            samples.extend(twin.advance(scene.steps_in(args.after_step_s).unwrap_or_default()));
-            Ok(Done::Step {
+            let steps = scene.steps_in(args.after_step_s).unwrap_or_default();
+            let Some(after_step) = advance(&mut twin, steps, stop) else {
+                return Ok(None);
+            };
+            samples.extend(after_step);
+            Ok(Some(Done::Step {
                 label: label.clone(),
                 before: *before,
                 after: *after,
                 samples,
-            })
+            }))
         }
     }
 }

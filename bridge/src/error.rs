@@ -49,6 +49,12 @@ pub enum BridgeError {
     /// `sheartwin hil`: the twin node process could not start or did not end well.
     #[error("the twin node: {0}")]
     Node(String),
+    /// A signal stopped a command before its job was done; `what` says what it left.
+    #[error("interrupted by {}: {what}", signal.name())]
+    Interrupted {
+        signal: crate::stop::Signal,
+        what: String,
+    },
 }
 
 impl BridgeError {
@@ -59,9 +65,11 @@ impl BridgeError {
         }
     }
 
-    /// Exit status: 2 for bad input (scene, arguments, files), 1 otherwise.
+    /// Exit status: 2 for bad input (scene, arguments, files), 128 + the signal's number for
+    /// a command a signal cut short, 1 otherwise.
     pub fn exit_code(&self) -> i32 {
         match self {
+            BridgeError::Interrupted { signal, .. } => signal.exit_code(),
             BridgeError::Twin(_) | BridgeError::Usage(_) | BridgeError::File { .. } => 2,
             BridgeError::Io { .. } => 2,
             BridgeError::Msgs(_)

@@ -28,6 +28,7 @@ pub mod record;
 pub mod replay;
 pub mod ros;
 pub mod scene_file;
+pub mod stop;
 pub mod tiers;
 pub mod wire;
 

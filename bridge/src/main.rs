@@ -102,8 +102,11 @@ fn run(args: node::RunArgs) -> Result<(), BridgeError> {
     let rate = end
         .particle_steps_per_s
         .map_or(String::new(), |r| format!(", {r:.0} particle-steps/s"));
+    let signal = end
+        .stopped_by
+        .map_or(String::new(), |s| format!(" on {}", s.name()));
     eprintln!(
-        "sheartwin: stopped at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures{rate}",
+        "sheartwin: stopped{signal} at sim time {:.6} s after {:.3} s wall: {} samples published, {} publish failures{rate}",
         end.time_s, end.wall_s, end.published_samples, end.publish_failures
     );
     Ok(())
@@ -170,8 +173,11 @@ fn calibrate_run(args: bridge::calibrate::CalibrateArgs) -> Result<(), BridgeErr
 fn replay_run(args: replay::ReplayArgs) -> Result<(), BridgeError> {
     let r = replay::run(&args)?;
     match r.played {
-        None => eprintln!("sheartwin: replay stopped by Ctrl-C before the first message"),
-        Some(p) => eprintln!(
+        Err(signal) => eprintln!(
+            "sheartwin: replay stopped by {} before the first message",
+            signal.name()
+        ),
+        Ok(p) => eprintln!(
             "sheartwin: replayed {} messages ({} publish failures) from {} in {:.3} s wall, {} pass{}{}: log span {:.3} s at rate {}, behind schedule at most {:.3} ms (mean {:.3} ms)",
             p.published,
             p.failures,
@@ -179,7 +185,8 @@ fn replay_run(args: replay::ReplayArgs) -> Result<(), BridgeError> {
             p.wall_s,
             p.passes,
             if p.passes == 1 { "" } else { "es" },
-            if p.interrupted { ", stopped by Ctrl-C" } else { "" },
+            p.interrupted
+                .map_or(String::new(), |s| format!(", stopped by {}", s.name())),
             r.span_s,
             args.rate,
             p.max_lag_s * 1e3,

@@ -8,6 +8,7 @@ use twin::{DaqSample, Engine, Scene};
 
 use crate::mcap_log::{self, McapLog, RunInfo};
 use crate::scene_file::SceneArgs;
+use crate::stop::{Signal, Stop};
 use crate::tiers::TierName;
 use crate::wire::{daq_messages, WireGeometry};
 use crate::BridgeError;
@@ -36,9 +37,14 @@ pub struct RecordArgs {
 pub struct Recorded {
     pub samples: Vec<DaqSample>,
     pub messages: u64,
+    /// The signal that ended the run before `--sim-time` (the log is complete all the same).
+    pub interrupted: Option<Signal>,
 }
 
+/// Records as the arguments say. A signal ends the log early, cleanly: the log and
+/// `--samples-json` hold what ran, and the result is [`BridgeError::Interrupted`].
 pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
+    let stop = crate::stop::install()?;
     crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
     let outputs = crate::outputs::given(&[
         ("--mcap", Some(args.mcap.as_path())),
@@ -47,6 +53,7 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
+    crate::scene_file::periods_in("--sim-time", args.sim_time, engine.period_s())?;
     let info = RunInfo::new(
         &scene,
         "fast",
@@ -55,37 +62,66 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
     )?
     .with_engine(engine.as_ref())
     .with_tier(&choice);
-    let recorded = record(engine.as_mut(), &scene, args.sim_time, &args.mcap, &info)?;
+    let start_s = engine.time_s();
+    let recorded = record(
+        engine.as_mut(),
+        &scene,
+        args.sim_time,
+        &args.mcap,
+        &info,
+        stop,
+    )?;
     if let Some(path) = &args.samples_json {
         let text = serde_json::to_string(&recorded.samples).expect("samples serialise");
         std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))?;
     }
-    Ok(recorded)
+    match recorded.interrupted {
+        None => Ok(recorded),
+        Some(signal) => Err(BridgeError::Interrupted {
+            signal,
+            what: format!(
+                "stopped after {:.6} of {} s sim time; {} is complete with {} samples ({} messages)",
+                engine.time_s() - start_s,
+                twin::number(args.sim_time),
+                args.mcap.display(),
+                recorded.samples.len(),
+                recorded.messages
+            ),
+        }),
+    }
 }
 
 /// Runs `engine` for `sim_time_s` and logs every DAQ sample to `path`, each as it comes (so
-/// a killed run leaves its completed chunks).
+/// a killed run leaves its completed chunks); a signal (`stop`) ends the run and the log
+/// early.
 pub fn record(
     engine: &mut dyn Engine,
     scene: &Scene,
     sim_time_s: f64,
     path: &Path,
     info: &RunInfo,
+    stop: Stop,
 ) -> Result<Recorded, BridgeError> {
     let geometry = WireGeometry::from_scene(scene);
     let mut log = McapLog::create(path, info)?;
     let end = engine.periods() + (sim_time_s / engine.period_s()).round() as u64;
     let mut samples = Vec::new();
     let mut logged = Ok(());
+    let mut interrupted = stop.signal();
     engine.within(&mut |engine| {
-        while engine.periods() < end && logged.is_ok() {
+        while engine.periods() < end && logged.is_ok() && interrupted.is_none() {
             if let Some(s) = engine.step() {
                 logged = log.write_daq(&daq_messages(&s, &geometry), mcap_log::unix_now_ns());
                 samples.push(s);
             }
+            interrupted = stop.signal();
         }
     });
     logged?;
     let messages = log.finish()?;
-    Ok(Recorded { samples, messages })
+    Ok(Recorded {
+        samples,
+        messages,
+        interrupted,
+    })
 }

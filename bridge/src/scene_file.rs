@@ -75,6 +75,20 @@ pub fn check_sim_time(flag: &str, value_s: f64) -> Result<(), BridgeError> {
     }
 }
 
+/// The engine periods (of `period_s`) a checked sim-time argument runs, rounded as the
+/// drivers round; refused when that is none, for a run that does nothing is no run.
+pub fn periods_in(flag: &str, value_s: f64, period_s: f64) -> Result<u64, BridgeError> {
+    let periods = (value_s / period_s).round() as u64;
+    if periods == 0 {
+        return Err(BridgeError::Usage(format!(
+            "{flag} {}: shorter than half the engine's period ({} s), so nothing would run",
+            twin::number(value_s),
+            twin::number(period_s)
+        )));
+    }
+    Ok(periods)
+}
+
 /// Reads `path` (or the built-in default when `None`) and applies the overrides.
 pub fn load_scene(path: Option<&Path>, sets: &[String]) -> Result<Scene, BridgeError> {
     let base = match path {

@@ -325,6 +325,85 @@ fn hil_starts_the_twin_from_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// SIGTERM to `hil` while the twin runs: the node is stopped and finishes its log, the
+/// temporary scene file is removed, no node is left behind, and hil says it was
+/// interrupted (exit 143), with no verdict (issue 17 items 2 and 5).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn a_signal_stops_hil_and_its_node_and_leaves_nothing_behind() {
+    use std::time::{Duration, Instant};
+    common::require_private_netns();
+    let dir = scratch("signal");
+    let (log, r) = (dir.join("run.mcap"), dir.join("r.json"));
+    let mut hil = std::process::Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args([
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--scene",
+            "scenes/small.toml",
+            "--condition-s",
+            "1",
+            "--mcap",
+            s(&log),
+            "--report",
+            s(&r),
+        ])
+        .current_dir(root())
+        .envs([
+            ("ROS_DOMAIN_ID", "63"),
+            ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let scene_file = std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", hil.id()));
+    // The node has made its log: it is up (matching, or running the second of conditioning).
+    let start = Instant::now();
+    while !log.exists() {
+        assert!(hil.try_wait().unwrap().is_none(), "hil ended early");
+        assert!(start.elapsed() < Duration::from_secs(60), "no node log");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(scene_file.exists(), "{scene_file:?}");
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&hil),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
+    let sent = Instant::now();
+    let o = hil.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert!(
+        sent.elapsed() < Duration::from_secs(5),
+        "took {:?}: {e}",
+        sent.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(143), "{e}");
+    assert!(
+        e.contains("interrupted by SIGTERM") && e.contains("no verdict"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!r.exists(), "a report of a run cut short");
+    assert!(!scene_file.exists(), "{scene_file:?} left behind");
+    // No process is left with the node's log open.
+    let log_arg = s(&log);
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        assert!(
+            !String::from_utf8_lossy(&cmdline).contains(log_arg),
+            "a node is still running: {:?}",
+            entry.path()
+        );
+    }
+    let o = sheartwin(&["export", log_arg, "--csv", s(&dir.join("csv"))], 63);
+    assert!(o.status.success(), "the node's log: {}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Bad input is refused with exit status 2 and a message naming the problem, before DDS.
 #[test]
 fn bad_input_is_refused_before_any_dds() {

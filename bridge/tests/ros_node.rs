@@ -568,9 +568,135 @@ fn survives_late_joiners_early_leavers_and_stops_cleanly_on_ctrl_c() {
     let stderr = node.stderr_text();
     assert!(status.success(), "Ctrl-C exit {status}:\n{stderr}");
     assert!(
-        stderr.contains("stopped at sim time") && !stderr.contains("panicked"),
+        stderr.contains("stopped on SIGINT at sim time") && !stderr.contains("panicked"),
         "{stderr}"
     );
+}
+
+/// `export` of a finished log: its `/clock` rows and its `/rosout` text.
+fn export_log(log: &Path) -> (usize, String) {
+    let dir = log.with_extension("csv");
+    let o = common::sheartwin(&[
+        "export",
+        log.to_str().unwrap(),
+        "--csv",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "export {log:?}: {}", common::stderr(&o));
+    let rows = std::fs::read_to_string(dir.join("clock.csv")).map_or(0, |t| t.lines().count() - 1);
+    (
+        rows,
+        std::fs::read_to_string(dir.join("rosout.csv")).unwrap_or_default(),
+    )
+}
+
+/// SIGINT, SIGTERM and SIGHUP each end the node cleanly (exit 0: a signal is how a node
+/// ends) with its log finished, early (packing the paper bed, before DDS starts: issue 17
+/// item 5) and late (while it steps).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn run_finishes_its_log_on_each_signal_early_and_late() {
+    let env = Env::new(69);
+    let signals = [("-INT", "SIGINT"), ("-TERM", "SIGTERM"), ("-HUP", "SIGHUP")];
+    // The node ended within `limit` of the signal, cleanly, and said on what.
+    let stopped = |node: &mut Proc, name: &str, sent: Instant, limit: Duration| {
+        let status = node.wait_timeout(Duration::from_secs(30));
+        let stderr = node.stderr_text();
+        assert!(
+            sent.elapsed() < limit,
+            "{name}: took {:?}:\n{stderr}",
+            sent.elapsed()
+        );
+        assert!(status.success(), "{name}: exit {status}:\n{stderr}");
+        assert!(
+            stderr.contains(&format!("stopped on {name} at sim time"))
+                && !stderr.contains("panicked"),
+            "{stderr}"
+        );
+    };
+    // Early: the paper scene on the reference tier, each in its own folder, where `runs/`
+    // gets its default log, on its own domain.
+    let mut early: Vec<(Proc, PathBuf)> = signals
+        .iter()
+        .enumerate()
+        .map(|(k, (_, name))| {
+            let cwd = env.dir.join(format!("early_{name}"));
+            std::fs::create_dir_all(&cwd).unwrap();
+            let stderr = env.dir.join(format!("early_{name}.stderr"));
+            let child = env
+                .command(Path::new(env!("CARGO_BIN_EXE_sheartwin")))
+                .env("ROS_DOMAIN_ID", (env.domain + 10 + k as u16).to_string())
+                .args(["run", "--tier", "reference"])
+                .current_dir(&cwd)
+                .stdout(Stdio::null())
+                .stderr(std::fs::File::create(&stderr).unwrap())
+                .spawn()
+                .unwrap();
+            (
+                Proc {
+                    child,
+                    name: "sheartwin",
+                    stderr,
+                },
+                cwd.join("runs"),
+            )
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    for ((node, runs), (sig, name)) in early.iter().zip(signals) {
+        assert!(!runs.exists(), "{name}: the bed was packed already");
+        node.signal(sig);
+    }
+    let sent = Instant::now();
+    for ((node, runs), (_, name)) in early.iter_mut().zip(signals) {
+        // Acted on when the packing returns: about a second here.
+        stopped(node, name, sent, Duration::from_secs(15));
+        let logs: Vec<PathBuf> = std::fs::read_dir(&*runs)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert_eq!(logs.len(), 1, "{logs:?}");
+        let (rows, rosout) = export_log(&logs[0]);
+        assert_eq!(rows, 0, "{name}: stepped before stopping");
+        assert!(rosout.contains(&format!("stopping on {name}")), "{rosout}");
+    }
+    // Late: the small scene, stepping.
+    for (sig, name) in signals {
+        let log = env.dir.join(format!("late_{name}.mcap"));
+        let mut node = env.node(&["--pace", "fast", "--mcap", log.to_str().unwrap()]);
+        let start = Instant::now();
+        while !log.exists() {
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "no log:\n{}",
+                node.stderr_text()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(1500));
+        node.signal(sig);
+        stopped(&mut node, name, Instant::now(), Duration::from_secs(3));
+        let (rows, rosout) = export_log(&log);
+        assert!(rows > 0, "{name}: nothing logged");
+        assert!(rosout.contains(&format!("stopping on {name}")), "{rosout}");
+    }
+}
+
+/// `run --duration` shorter than half the engine's period would run nothing: refused, exit 2,
+/// before DDS, as `simulate --sim-time` is (in the DDS suite all the same: a regression
+/// would start the node).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn run_refuses_a_duration_that_runs_no_period() {
+    let env = Env::new(70);
+    let o = env
+        .command(Path::new(env!("CARGO_BIN_EXE_sheartwin")))
+        .args(["run", "--scene", "scenes/small.toml", "--tier", "continuum"])
+        .args(["--duration", "1e-9", "--no-log"])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    common::assert_refused(&o, &["--duration 1e-9", "nothing would run"]);
 }
 
 const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/small.mcap");
@@ -783,7 +909,7 @@ fn replay_topics_remap_and_start_take_effect() {
 
 #[test]
 #[ignore = "DDS: run by tests/run.sh inside unshare -n"]
-fn replay_loops_at_its_rate_until_ctrl_c() {
+fn replay_loops_at_its_rate_until_sigterm() {
     let env = Env::new(68);
     let (listener, out) = env.probe(
         "listener",
@@ -806,15 +932,16 @@ fn replay_loops_at_its_rate_until_ctrl_c() {
     let doc = env.finish_probe(listener, &out, Duration::from_secs(60));
     assert!(
         replay.child.try_wait().unwrap().is_none(),
-        "replay ended without Ctrl-C:\n{}",
+        "replay ended without a signal:\n{}",
         replay.stderr_text()
     );
-    replay.signal("-INT");
+    // What `kill`, systemd and container runtimes send; a replay ends on it as on Ctrl-C.
+    replay.signal("-TERM");
     let status = replay.wait_timeout(Duration::from_secs(20));
     let stderr = replay.stderr_text();
-    assert!(status.success(), "Ctrl-C exit {status}:\n{stderr}");
+    assert!(status.success(), "SIGTERM exit {status}:\n{stderr}");
     assert!(
-        stderr.contains("stopped by Ctrl-C") && !stderr.contains("panicked"),
+        stderr.contains("stopped by SIGTERM") && !stderr.contains("panicked"),
         "{stderr}"
     );
 

@@ -182,4 +182,19 @@ fn a_sim_time_that_runs_nothing_or_never_ends_is_refused() {
             &["--sim-time", needle],
         );
     }
+    // `record` likewise: an empty log is no recording.
+    let log = scratch("nothing.mcap");
+    assert_refused(
+        &[
+            "record",
+            "--scene",
+            "scenes/small.toml",
+            "--sim-time",
+            "1e-9",
+            "--mcap",
+            log.to_str().unwrap(),
+        ],
+        &["--sim-time 1e-9", "nothing would run"],
+    );
+    assert!(!log.exists());
 }

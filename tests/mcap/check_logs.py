@@ -305,6 +305,28 @@ def _():
     assert len(rmsgs) == len(msgs)
 
 
+@check("SIGTERM and SIGINT mid-run: record ends its log complete, read by both readers")
+def _():
+    for sig in [signal.SIGTERM, signal.SIGINT]:
+        stopped = SCRATCH / f"stopped_{sig.name}.mcap"
+        samples = SCRATCH / f"stopped_{sig.name}.json"
+        p = subprocess.Popen([BIN, "record", "--scene", SCENE, "--sim-time", "1000", "--mcap",
+                              str(stopped), "--samples-json", str(samples)],
+                             stderr=subprocess.PIPE, text=True)
+        time.sleep(1.5)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=10)
+        assert p.returncode == 128 + sig.value and f"interrupted by {sig.name}" in err, err
+        _, summary, meta, msgs = read_mcap(stopped)
+        assert summary is not None and summary.statistics.message_count == len(msgs)
+        assert meta["sheartwin"]["seed"] == "3"
+        ran = json.loads(samples.read_text())
+        assert ran, err
+        compare_with_samples(msgs, ran, mean_radius(meta))
+        _, rmsgs = read_rosbags(stopped)
+        assert len(rmsgs) == len(msgs)
+
+
 @check("bad input to recover and export: a clear error, exit status 2, no panic")
 def _():
     empty = SCRATCH / "empty.mcap"

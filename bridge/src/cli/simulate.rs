@@ -29,7 +29,10 @@ pub struct SimulateArgs {
     pub print_samples: bool,
 }
 
+/// Runs the simulation. A signal stops it between periods: what ran is summarised and
+/// written as asked, and the result is [`BridgeError::Interrupted`].
 pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
+    let stop = bridge::stop::install()?;
     let scene = args.scene.scene()?;
     bridge::scene_file::check_sim_time("--sim-time", args.sim_time)?;
     let outputs = bridge::outputs::given(&[
@@ -38,14 +41,7 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     ]);
     bridge::outputs::check(&outputs, &args.scene.inputs())?;
     let (mut engine, choice) = args.scene.engine(&scene, TierName::Reference)?;
-    let steps = (args.sim_time / engine.period_s()).round() as u64;
-    if steps == 0 {
-        return Err(BridgeError::Usage(format!(
-            "--sim-time {}: shorter than half the engine's period ({} s), so nothing would run",
-            twin::number(args.sim_time),
-            twin::number(engine.period_s())
-        )));
-    }
+    let steps = bridge::scene_file::periods_in("--sim-time", args.sim_time, engine.period_s())?;
     eprintln!(
         "{}; {}: {} periods of {:e} s",
         twin::engine::describe(engine.as_ref()),
@@ -73,8 +69,10 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         );
     }
     let tick = (steps / 200).max(1);
+    let mut ran = 0;
+    let mut interrupted = stop.signal();
     // In the engine's own context, so no step pays for a hand-over between threads.
-    engine.within(&mut |engine| for k in 0..steps {
+    engine.within(&mut |engine| while ran < steps && interrupted.is_none() {
         if let Some(s) = engine.step() {
             if args.print_samples {
                 bar.suspend(|| {
@@ -93,9 +91,11 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
                 });
             }
         }
-        if k % tick == 0 {
-            bar.set_position(k);
+        if ran % tick == 0 {
+            bar.set_position(ran);
         }
+        ran += 1;
+        interrupted = stop.signal();
     });
     bar.finish_and_clear();
     let summary = engine.summary();
@@ -137,5 +137,25 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
     if let Some(path) = &args.save_state {
         bridge::scene_file::save_checkpoint(engine.as_ref(), path)?;
     }
-    Ok(())
+    match interrupted {
+        None => Ok(()),
+        Some(signal) => {
+            let written: Vec<String> = outputs
+                .iter()
+                .map(|(flag, p)| format!("{flag} {}", p.display()))
+                .collect();
+            Err(BridgeError::Interrupted {
+                signal,
+                what: format!(
+                    "stopped after {ran} of {steps} periods (sim time {} s){}",
+                    twin::number(engine.time_s()),
+                    if written.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {} hold what ran", written.join(" and "))
+                    }
+                ),
+            })
+        }
+    }
 }

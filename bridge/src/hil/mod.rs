@@ -222,6 +222,7 @@ fn run_twin(
     tier: &str,
     inputs: &[InputRow],
     duration_s: f64,
+    stop: crate::stop::Stop,
 ) -> Result<(BTreeMap<Quantity, Series>, f64), BridgeError> {
     let scene_file =
         std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", std::process::id()));
@@ -248,7 +249,8 @@ fn run_twin(
         tier: tier.to_string(),
         calibration: args.scene.tier.calibration.clone(),
     };
-    let record = rig::drive(&plan);
+    let record = rig::drive(&plan, stop);
+    // On every way out of the run: its result, an error, a signal.
     let _ = std::fs::remove_file(&scene_file);
     let mut record = record?;
     // Stamps are sample ends.
@@ -264,7 +266,10 @@ fn run_twin(
 /// Runs the twin under the trace's inputs (or reads an earlier run, `--compare-log`) and
 /// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
 /// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
+/// A signal while the twin runs stops it (its log finished) and gives no verdict:
+/// [`BridgeError::Interrupted`].
 pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
+    let stop = crate::stop::install()?;
     crate::ros::check_namespace(&args.namespace)?;
     let outputs = crate::outputs::given(&[
         ("--report", args.report.as_deref()),
@@ -336,7 +341,13 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
     let (twin, wall_s) = match earlier {
         Some(t) => (t.series, None),
         None => {
-            let (series, wall_s) = run_twin(args, &scene, tier, &inputs, duration_s)?;
+            if let Some(signal) = stop.signal() {
+                return Err(BridgeError::Interrupted {
+                    signal,
+                    what: "before the twin started; no verdict".into(),
+                });
+            }
+            let (series, wall_s) = run_twin(args, &scene, tier, &inputs, duration_s, stop)?;
             (series, Some(wall_s))
         }
     };

@@ -22,6 +22,7 @@ use crate::ros::{
     context, environment, publish, publisher, ros_err, runtime, service_qos, subscription,
     AnySubscription,
 };
+use crate::stop::Stop;
 use crate::{wire, BridgeError};
 
 /// What the controller does.
@@ -59,15 +60,33 @@ const MATCH_SETTLE: Duration = Duration::from_millis(500);
 /// How long to keep listening after the node exits (reliable resends in flight).
 const FLUSH: Duration = Duration::from_millis(500);
 
-/// Kills the node if the controller gives up early.
-struct NodeProcess(Option<Child>);
+/// How long a node asked to stop may take to finish its log before it is killed.
+const STOP_LIMIT: Duration = Duration::from_secs(10);
+
+/// Stops the node if the controller ends first, whatever the reason (an error, a signal):
+/// SIGINT, so that it finishes its MCAP log; SIGKILL only if it does not end in
+/// [`STOP_LIMIT`].
+struct NodeProcess(Child);
 
 impl Drop for NodeProcess {
     fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
+        let c = &mut self.0;
+        if !matches!(c.try_wait(), Ok(None)) {
+            return;
         }
+        let _ = rustix::process::kill_process(
+            rustix::process::Pid::from_child(c),
+            rustix::process::Signal::INT,
+        );
+        let asked = Instant::now();
+        while asked.elapsed() < STOP_LIMIT {
+            if !matches!(c.try_wait(), Ok(None)) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
     }
 }
 
@@ -85,27 +104,41 @@ async fn within<T>(
 }
 
 /// Resolves when the node has exited (it should only once the run is over).
-async fn exited(child: &mut NodeProcess) -> std::process::ExitStatus {
+async fn exited(child: &mut NodeProcess) -> std::io::Result<std::process::ExitStatus> {
     loop {
-        if let Some(Ok(Some(status))) = child.0.as_mut().map(|c| c.try_wait()) {
+        if let Some(status) = child.0.try_wait().transpose() {
             return status;
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
 
-/// `f` within `limit`, unless the node exits first.
+/// The controller stopped by a signal while waiting for `what`: the node is stopped as it
+/// is dropped, and finishes its log.
+fn interrupted(signal: crate::stop::Signal, what: &str) -> BridgeError {
+    BridgeError::Interrupted {
+        signal,
+        what: format!(
+            "while waiting for {what}; the twin node was stopped (it finishes its log); no verdict"
+        ),
+    }
+}
+
+/// `f` within `limit`, unless the node exits or a signal comes first.
 async fn while_alive<T>(
     child: &mut NodeProcess,
+    stop: Stop,
     what: &str,
     limit: Duration,
     f: impl std::future::Future<Output = T>,
 ) -> Result<T, BridgeError> {
     tokio::select! {
         r = within(what, limit, f) => r,
-        status = exited(child) => Err(BridgeError::Node(format!(
-            "exited ({status}) before {what} (its own messages are above)"
-        ))),
+        status = exited(child) => Err(BridgeError::Node(match status {
+            Ok(status) => format!("exited ({status}) before {what} (its own messages are above)"),
+            Err(e) => format!("lost before {what}: {e}"),
+        })),
+        signal = stop.wait() => Err(interrupted(signal, what)),
     }
 }
 
@@ -132,8 +165,9 @@ async fn record(sub: &dyn AnySubscription, id: ChannelId, sink: &Sink) {
     }
 }
 
-/// Runs the twin under the plan and returns what it published.
-pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
+/// Runs the twin under the plan and returns what it published; a signal (`stop`) stops the
+/// node and ends the run with [`BridgeError::Interrupted`].
+pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
     let (domain, networks) = environment()?;
     let runtime = runtime()?;
     let record = runtime.block_on(async {
@@ -194,7 +228,10 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         if let Some(p) = &plan.calibration {
             command.arg("--calibration").arg(p);
         }
-        // The node ends with the controller, however the controller ends (SIGTERM, SIGKILL):
+        // In its own process group, so that a terminal's Ctrl-C reaches the controller only,
+        // which stops the node once (NodeProcess).
+        command.process_group(0);
+        // The node ends with the controller, however the controller ends (SIGKILL too):
         // SIGINT, so that it still finishes its MCAP log.
         // SAFETY: the closure runs in the child between fork and exec and only makes one
         // async-signal-safe system call (prctl).
@@ -204,11 +241,11 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
                     .map_err(std::io::Error::from)
             });
         }
-        let mut child = NodeProcess(Some(
+        let mut child = NodeProcess(
             command
                 .spawn()
                 .map_err(|e| BridgeError::Node(format!("not started: {e}")))?,
-        ));
+        );
 
         let matched = async {
             futures::join!(
@@ -229,6 +266,7 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         };
         while_alive(
             &mut child,
+            stop,
             "the twin node matching the controller",
             DISCOVERY_LIMIT,
             matched,
@@ -267,6 +305,7 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         };
         while_alive(
             &mut child,
+            stop,
             "the twin node acknowledging the setpoints",
             DISCOVERY_LIMIT,
             handshake,
@@ -274,6 +313,7 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         .await?;
         let reply = while_alive(
             &mut child,
+            stop,
             "the resume service",
             DISCOVERY_LIMIT,
             resume.async_call_service(TriggerRequest::default()),
@@ -294,9 +334,8 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
                 .iter()
                 .map(|(id, s)| record(s.as_ref(), *id, &sink)),
         );
-        let mut process = child.0.take().expect("the node was started");
         let ended = async {
-            let status = tokio::task::spawn_blocking(move || process.wait()).await;
+            let status = exited(&mut child).await;
             let wall_s = resumed.elapsed().as_secs_f64();
             tokio::time::sleep(FLUSH).await;
             (status, wall_s)
@@ -304,11 +343,12 @@ pub fn drive(plan: &RigPlan) -> Result<RigRecord, BridgeError> {
         let (status, wall_s) = tokio::select! {
             _ = listen => unreachable!("subscription streams do not end"),
             end = ended => end,
+            signal = stop.wait() => return Err(interrupted(signal, "the end of the twin's run")),
         };
         match status {
-            Ok(Ok(s)) if s.success() => {}
-            Ok(Ok(s)) => return Err(BridgeError::Node(format!("failed: {s}"))),
-            other => return Err(BridgeError::Node(format!("lost while waiting: {other:?}"))),
+            Ok(s) if s.success() => {}
+            Ok(s) => return Err(BridgeError::Node(format!("failed: {s}"))),
+            Err(e) => return Err(BridgeError::Node(format!("lost while waiting: {e}"))),
         }
         let series = std::mem::take(
             &mut *sink

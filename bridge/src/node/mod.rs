@@ -105,8 +105,10 @@ pub fn channels(direction: Direction) -> Vec<ChannelId> {
 /// How long the node stays up after its last sample so reliable writers can resend.
 pub const FLUSH: Duration = Duration::from_millis(300);
 
-/// Runs the node until Ctrl-C, the end of `--duration` or a fatal error.
+/// Runs the node until a signal (SIGINT, SIGTERM, SIGHUP: [`crate::stop`]), the end of
+/// `--duration` or a fatal error; the log is finished in each case but the last.
 pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
+    let stop = crate::stop::install()?;
     if let Some(d) = args.duration {
         crate::scene_file::check_sim_time("--duration", d)?;
     }
@@ -121,6 +123,9 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
     let (engine, choice) = args.scene.engine(&scene, TierName::Auto)?;
+    if let Some(d) = args.duration {
+        crate::scene_file::periods_in("--duration", d, engine.period_s())?;
+    }
     let mcap = if args.no_log {
         None
     } else {
@@ -153,6 +158,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         let (command_tx, command_rx) = crossbeam_channel::unbounded();
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
         let (event_tx, event_rx) = crossbeam_channel::unbounded();
+        let notes = event_tx.clone();
         // Through the publish loop, so that the log keeps it as it keeps every event.
         let _ = event_tx.send(sim::Event::Log(
             sim::Level::Info,
@@ -207,17 +213,19 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
                 source: e,
             })?;
 
-        tokio::select! {
-            _ = inputs.serve(&command_tx, &log) => {}
-            r = tokio::signal::ctrl_c() => {
-                r.map_err(|e| BridgeError::Thread {
-                    what: "Ctrl-C handler",
-                    source: e,
-                })?;
-                let _ = command_tx.send(sim::Command::Stop);
+        let stopped_by = tokio::select! {
+            _ = inputs.serve(&command_tx, &log) => None,
+            signal = stop.wait() => {
+                // Into the log before the run's end, which the stop makes the simulation send.
+                let _ = notes.send(sim::Event::Log(
+                    sim::Level::Info,
+                    format!("stopping on {}", signal.name()),
+                ));
+                Some(signal)
             }
-            _ = done_rx => {}
-        }
+            _ = done_rx => None,
+        };
+        drop(notes);
         let _ = command_tx.send(sim::Command::Stop);
         let end = tokio::task::spawn_blocking(move || {
             let sim_ok = sim_thread.join().is_ok();
@@ -227,7 +235,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         .await
         .map_err(|_| BridgeError::ThreadEnded("joining"))?;
         let end = match end {
-            (true, Ok(end)) => end?,
+            (true, Ok(end)) => RunEnd { stopped_by, ..end? },
             (false, _) => return Err(BridgeError::ThreadEnded("simulation")),
             (true, Err(_)) => return Err(BridgeError::ThreadEnded("publish")),
         };

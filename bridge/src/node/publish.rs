@@ -95,6 +95,8 @@ pub struct RunEnd {
     pub particle_steps_per_s: Option<f64>,
     pub published_samples: u64,
     pub publish_failures: u64,
+    /// The signal that ended the run, if one did.
+    pub stopped_by: Option<crate::stop::Signal>,
 }
 
 pub struct PublishLoop {
@@ -222,6 +224,7 @@ impl PublishLoop {
                         particle_steps_per_s,
                         published_samples: published,
                         publish_failures: failures,
+                        stopped_by: None,
                     });
                 }
                 None => return Err(BridgeError::ThreadEnded("simulation")),

@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use crossbeam_channel::{Receiver, RecvTimeoutError};
 use msgs::cdr::to_cdr;
 use msgs::channels::{ChannelId, Qos, CHANNELS, DEFAULT_NAMESPACE};
 use msgs::types::{Clock, Time};
@@ -22,6 +21,7 @@ use ros2_client::{Name, NodeName, NodeOptions, Publisher};
 
 use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
 use crate::ros;
+use crate::stop::{Signal, Stop};
 use crate::BridgeError;
 
 #[derive(Args, Debug)]
@@ -376,12 +376,8 @@ pub struct Played {
     /// How late messages went out against the schedule, worst and mean, seconds.
     pub max_lag_s: f64,
     pub mean_lag_s: f64,
-    pub interrupted: bool,
-}
-
-/// Waits `d` unless Ctrl-C comes first; true if it did.
-fn interrupted_within(stop: &Receiver<()>, d: Duration) -> bool {
-    !matches!(stop.recv_timeout(d), Err(RecvTimeoutError::Timeout))
+    /// The signal that stopped the replay, if one did.
+    pub interrupted: Option<Signal>,
 }
 
 fn play(
@@ -389,25 +385,19 @@ fn play(
     publishers: &[Republisher],
     rate: f64,
     repeat: bool,
-    stop: &Receiver<()>,
+    stop: Stop,
 ) -> Result<Played, BridgeError> {
     let started = Instant::now();
     let (mut published, mut failures, mut passes) = (0u64, 0u64, 0u64);
     let (mut max_lag, mut lag_sum) = (Duration::ZERO, Duration::ZERO);
-    let mut interrupted = false;
+    let mut interrupted = None;
     'passes: loop {
         let pass_start = Instant::now();
         for m in &plan.messages {
             let offset_s = (m.log_time_ns - plan.origin_ns) as f64 / 1e9 / rate;
             let due = pass_start + Duration::from_secs_f64(offset_s);
-            let now = Instant::now();
-            let stopped = if due > now {
-                interrupted_within(stop, due - now)
-            } else {
-                stop.try_recv().is_ok()
-            };
-            if stopped {
-                interrupted = true;
+            interrupted = stop.sleep_until(due);
+            if interrupted.is_some() {
                 break 'passes;
             }
             let lag = Instant::now().saturating_duration_since(due);
@@ -436,16 +426,19 @@ fn play(
     })
 }
 
-/// What a replay did: `None` when Ctrl-C came before the first message.
+/// What a replay did.
 #[derive(Debug, Clone)]
 pub struct Replayed {
-    pub played: Option<Played>,
+    /// `Err` with the signal that came before the first message.
+    pub played: Result<Played, Signal>,
     /// The log time the plan spans, s.
     pub span_s: f64,
 }
 
-/// Checks the file and the arguments, then plays the log on ROS 2.
+/// Checks the file and the arguments, then plays the log on ROS 2, until its end (of the
+/// last pass) or a signal.
 pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
+    let stop = crate::stop::install()?;
     let bytes = read::load(&args.file)?;
     let plan = plan(&args.file, &bytes, args)?;
     // The environment after the file: no DDS unless everything above was right.
@@ -468,38 +461,26 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
         .collect::<Result<Vec<_>, BridgeError>>()?;
     let spinner = node.spinner().map_err(|e| ros::ros_err("spinner", e))?;
     runtime.spawn(spinner.spin());
-    let (stop_tx, stop) = crossbeam_channel::bounded(1);
-    // The sender stays here too, so the channel never closes while replay waits on it.
-    let ctrl_c = stop_tx.clone();
-    runtime.spawn(async move {
-        if tokio::signal::ctrl_c().await.is_ok() {
-            let _ = ctrl_c.try_send(());
-        }
-    });
-
-    let mut interrupted = false;
+    let mut interrupted = None;
     if args.wait_for_subscribers {
-        while !publishers
-            .iter()
-            .all(|p| p.publisher.get_subscription_count(&node) > 0)
+        while interrupted.is_none()
+            && !publishers
+                .iter()
+                .all(|p| p.publisher.get_subscription_count(&node) > 0)
         {
-            if interrupted_within(&stop, Duration::from_millis(50)) {
-                interrupted = true;
-                break;
-            }
+            interrupted = stop.sleep_until(Instant::now() + Duration::from_millis(50));
         }
     }
-    interrupted = interrupted || interrupted_within(&stop, Duration::from_secs_f64(args.delay));
-    let played = if interrupted {
-        None
-    } else {
-        Some(play(&plan, &publishers, args.rate, args.repeat, &stop)?)
+    let interrupted = interrupted
+        .or_else(|| stop.sleep_until(Instant::now() + Duration::from_secs_f64(args.delay)));
+    let played = match interrupted {
+        Some(signal) => Err(signal),
+        None => Ok(play(&plan, &publishers, args.rate, args.repeat, stop)?),
     };
     // Reliable writers resend what a subscriber missed only while they exist.
     std::thread::sleep(crate::node::FLUSH);
     drop(publishers);
     drop(node);
-    drop(stop_tx);
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(Replayed {
         played,
