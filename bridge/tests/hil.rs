@@ -404,6 +404,81 @@ fn a_signal_stops_hil_and_its_node_and_leaves_nothing_behind() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--compare-log` with a log that does not match the trace, or a tolerance that leaves
+/// nothing to judge, is bad input (exit 2, saying what does not match), not a FAIL (issue 17
+/// item 7). No DDS: a judged log is read, not run.
+#[test]
+fn a_compare_log_that_does_not_match_the_trace_is_bad_input() {
+    let dir = scratch("mismatch");
+    // The continuum tier: 85 ms of sim time in a moment.
+    let record = |name: &str, sim_time: &str| {
+        let log = dir.join(name);
+        let o = sheartwin(
+            &[
+                "record",
+                "--scene",
+                "scenes/small.toml",
+                "--tier",
+                "continuum",
+                "--sim-time",
+                sim_time,
+                "--mcap",
+                s(&log),
+            ],
+            0,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        log
+    };
+    let (short, long) = (record("short.mcap", "0.005"), record("long.mcap", "0.085"));
+    let trace_a = "bridge/tests/data/traceA_excerpt.mcap";
+    let hil = |trace: &str, log: &Path, extra: &[&str]| {
+        let mut args = vec!["hil", "--trace", trace, "--compare-log", s(log)];
+        args.extend(extra);
+        sheartwin(&args, 0)
+    };
+    // 5 ms against a 40 ms excerpt after its 40 ms of conditioning; or a --condition-s that
+    // puts the trace past the log's end.
+    for extra in [&[][..], &["--condition-s", "50"]] {
+        common::assert_refused(
+            &hil(trace_a, &short, extra),
+            &[
+                "does not match the trace",
+                "its samples cover twin time 0 to 0.005 s",
+            ],
+        );
+    }
+    // Long enough, but never given the trace's inputs.
+    common::assert_refused(
+        &hil(trace_a, &long, &[]),
+        &[
+            "not a run of this trace",
+            "no speed setpoint 0.4 at twin time 0 s",
+        ],
+    );
+    // A log judged against itself passes (exactly); a spec that judges nothing, or whose
+    // settling leaves no hold two samples, is refused.
+    let o = hil(s(&long), &long, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let empty = dir.join("empty.tolerance.toml");
+    std::fs::write(&empty, "").unwrap();
+    common::assert_refused(
+        &hil(s(&long), &long, &["--tolerance", s(&empty)]),
+        &["empty.tolerance.toml", "judges no channel"],
+    );
+    let settle = dir.join("settle.tolerance.toml");
+    std::fs::write(
+        &settle,
+        "settle_s = 5\n[channels.film_thickness_m]\nband_rel = 0.1\n",
+    )
+    .unwrap();
+    common::assert_refused(
+        &hil(s(&long), &long, &["--tolerance", s(&settle)]),
+        &["nothing to judge", "settle_s"],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Bad input is refused with exit status 2 and a message naming the problem, before DDS.
 #[test]
 fn bad_input_is_refused_before_any_dds() {

@@ -263,6 +263,117 @@ fn run_twin(
     Ok((record.series, record.wall_s))
 }
 
+/// `--compare-log`: the judged log's samples (twin clock, centres) span the twin's run of the
+/// trace, from its start and conditioning on for the trace's span, to half a sample; else it
+/// is the log of another run, or of other arguments.
+fn covers(
+    log: &Path,
+    twin: &BTreeMap<Quantity, Series>,
+    start_time_s: f64,
+    conditioning_s: f64,
+    trace: &Trace,
+) -> Result<(), BridgeError> {
+    let offset_s = start_time_s + conditioning_s;
+    let times = twin
+        .get(&Quantity::TroughSpeed)
+        .map_or(&[][..], |s| s.time_s.as_slice());
+    let half = 0.5 * trace.sample_period_s;
+    let slack = half + 1e-9;
+    let (want_from, want_to) = (offset_s, offset_s + (trace.end_s - trace.start_s));
+    match (times.first(), times.last()) {
+        (Some(first), Some(last))
+            if first - half <= want_from + slack && last + half >= want_to - slack =>
+        {
+            Ok(())
+        }
+        (first, last) => Err(BridgeError::Usage(format!(
+            "--compare-log {}: does not match the trace: its samples cover twin time {} s, the trace needs {} to {} s (start {} s + conditioning {} s + the trace's {} s); give the --condition-s and --load-state of the run it logged, or its own trace",
+            log.display(),
+            match (first, last) {
+                (Some(a), Some(b)) => format!("{} to {}", ns(a - half), ns(b + half)),
+                _ => "nothing".into(),
+            },
+            ns(want_from),
+            ns(want_to),
+            ns(start_time_s),
+            ns(conditioning_s),
+            ns(want_to - want_from),
+        ))),
+    }
+}
+
+/// Seconds rounded to the nanosecond, as the logs keep time, for messages.
+fn ns(time_s: f64) -> String {
+    twin::number((time_s * 1e9).round() / 1e9 + 0.0)
+}
+
+/// `--compare-log`: the judged run got every input of the trace's plan, each at its twin time
+/// (to within `within_s`, a sample), as its log records the setpoints it received.
+fn driven_by(
+    log: &Path,
+    logged: &[trace::Input],
+    plan: &[InputRow],
+    within_s: f64,
+) -> Result<(), BridgeError> {
+    for row in plan {
+        let found = logged.iter().any(|i| {
+            i.kind.name() == row.kind
+                && i.value == row.value
+                && (i.time_s - row.twin_time_s).abs() <= within_s
+        });
+        if !found {
+            return Err(BridgeError::Usage(format!(
+                "--compare-log {}: not a run of this trace: it has no {} setpoint {} at twin time {} s (the trace's input at {} s); give the --condition-s and --load-state of the run it logged, or its own trace",
+                log.display(),
+                row.kind,
+                twin::number(row.value),
+                ns(row.twin_time_s),
+                ns(row.trace_time_s)
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// A comparison that judged no channel, when that is the inputs' doing (exit 2): the spec's
+/// channels have too few trace samples in every hold after settling, or the judged log
+/// (`--compare-log`) has too few. A live twin that sent too little is a failure instead.
+fn nothing_to_judge(
+    comparison: &Comparison,
+    tolerance: &Tolerance,
+    compare_log: Option<&Path>,
+) -> Result<(), BridgeError> {
+    if comparison
+        .channels
+        .values()
+        .any(|v| v.verdict != "not judged")
+    {
+        return Ok(());
+    }
+    let has = |side: fn(&compare::SegmentChannel) -> bool| {
+        tolerance.channels.keys().any(|q| {
+            comparison
+                .segments
+                .iter()
+                .filter_map(|s| s.channels.get(q.key()))
+                .any(side)
+        })
+    };
+    if !has(|c| c.trace.is_some()) {
+        return Err(BridgeError::Usage(format!(
+            "nothing to judge: no channel that the tolerance ({}) lists has two trace samples in any hold after its settle_s",
+            tolerance.source
+        )));
+    }
+    match compare_log {
+        Some(log) if !has(|c| c.twin.is_some()) => Err(BridgeError::Usage(format!(
+            "--compare-log {}: nothing to judge: it has fewer than two samples in every hold of the trace on the channels the tolerance lists",
+            log.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Runs the twin under the trace's inputs (or reads an earlier run, `--compare-log`) and
 /// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
 /// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
@@ -339,7 +450,12 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
         tolerance.source
     ));
     let (twin, wall_s) = match earlier {
-        Some(t) => (t.series, None),
+        Some(t) => {
+            let log = args.compare_log.as_deref().unwrap_or(Path::new(""));
+            covers(log, &t.series, start_time_s, conditioning_s, &trace)?;
+            driven_by(log, &t.inputs, &inputs, trace.sample_period_s)?;
+            (t.series, None)
+        }
         None => {
             if let Some(signal) = stop.signal() {
                 return Err(BridgeError::Interrupted {
@@ -357,6 +473,7 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
         .collect();
     let twin = on_trace_clock(twin, start_time_s + conditioning_s, &trace);
     let comparison = compare::compare(&trace, &twin, &tolerance);
+    nothing_to_judge(&comparison, &tolerance, args.compare_log.as_deref())?;
     let run = TwinRun {
         sim_s: duration_s,
         wall_s,
@@ -461,8 +578,13 @@ impl Report {
             .map(|(k, n)| format!("{k} {n}/{}", r.twin.samples_expected))
             .collect();
         if !missing.is_empty() {
+            let lost = if r.twin.wall_s.is_some() {
+                "samples lost over ROS 2"
+            } else {
+                "samples missing from the judged log"
+            };
             lines.push(format!(
-                "sheartwin hil: warning: samples lost over ROS 2: {}",
+                "sheartwin hil: warning: {lost}: {}",
                 missing.join(", ")
             ));
         }

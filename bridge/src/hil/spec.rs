@@ -113,6 +113,13 @@ impl Tolerance {
             }
             channels.insert(q, t);
         }
+        if channels.is_empty() {
+            let known: Vec<&str> = Quantity::ALL.iter().map(|q| q.key()).collect();
+            return Err(format!(
+                "judges no channel: list at least one as [channels.NAME] (NAME one of {})",
+                known.join(", ")
+            ));
+        }
         Ok(Tolerance {
             source: source.to_string(),
             settle_s,
@@ -151,5 +158,10 @@ mod tests {
         let e = Tolerance::parse("[channels.film_thickness_m]\nband_rel = -1\n", "x").unwrap_err();
         assert!(e.contains("band_rel"), "{e}");
         assert!(Tolerance::parse("settle = 1\n", "x").is_err());
+        // An empty spec would judge nothing and fail every run.
+        for empty in ["", "settle_s = 0.01\n", "[channels]\n"] {
+            let e = Tolerance::parse(empty, "x").unwrap_err();
+            assert!(e.contains("judges no channel"), "{e}");
+        }
     }
 }
