@@ -325,6 +325,160 @@ fn hil_starts_the_twin_from_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// SIGTERM to `hil` while the twin runs: the node is stopped and finishes its log, the
+/// temporary scene file is removed, no node is left behind, and hil says it was
+/// interrupted (exit 143), with no verdict (issue 17 items 2 and 5).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn a_signal_stops_hil_and_its_node_and_leaves_nothing_behind() {
+    use std::time::{Duration, Instant};
+    common::require_private_netns();
+    let dir = scratch("signal");
+    let (log, r) = (dir.join("run.mcap"), dir.join("r.json"));
+    let mut hil = std::process::Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args([
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--scene",
+            "scenes/small.toml",
+            "--condition-s",
+            "1",
+            "--mcap",
+            s(&log),
+            "--report",
+            s(&r),
+        ])
+        .current_dir(root())
+        .envs([
+            ("ROS_DOMAIN_ID", "63"),
+            ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let scene_file = std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", hil.id()));
+    // The node has made its log: it is up (matching, or running the second of conditioning).
+    let start = Instant::now();
+    while !log.exists() {
+        assert!(hil.try_wait().unwrap().is_none(), "hil ended early");
+        assert!(start.elapsed() < Duration::from_secs(60), "no node log");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(scene_file.exists(), "{scene_file:?}");
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&hil),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
+    let sent = Instant::now();
+    let o = hil.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert!(
+        sent.elapsed() < Duration::from_secs(5),
+        "took {:?}: {e}",
+        sent.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(143), "{e}");
+    assert!(
+        e.contains("interrupted by SIGTERM") && e.contains("no verdict"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!r.exists(), "a report of a run cut short");
+    assert!(!scene_file.exists(), "{scene_file:?} left behind");
+    // No process is left with the node's log open.
+    let log_arg = s(&log);
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        assert!(
+            !String::from_utf8_lossy(&cmdline).contains(log_arg),
+            "a node is still running: {:?}",
+            entry.path()
+        );
+    }
+    let o = sheartwin(&["export", log_arg, "--csv", s(&dir.join("csv"))], 63);
+    assert!(o.status.success(), "the node's log: {}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--compare-log` with a log that does not match the trace, or a tolerance that leaves
+/// nothing to judge, is bad input (exit 2, saying what does not match), not a FAIL (issue 17
+/// item 7). No DDS: a judged log is read, not run.
+#[test]
+fn a_compare_log_that_does_not_match_the_trace_is_bad_input() {
+    let dir = scratch("mismatch");
+    // The continuum tier: 85 ms of sim time in a moment.
+    let record = |name: &str, sim_time: &str| {
+        let log = dir.join(name);
+        let o = sheartwin(
+            &[
+                "record",
+                "--scene",
+                "scenes/small.toml",
+                "--tier",
+                "continuum",
+                "--sim-time",
+                sim_time,
+                "--mcap",
+                s(&log),
+            ],
+            0,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        log
+    };
+    let (short, long) = (record("short.mcap", "0.005"), record("long.mcap", "0.085"));
+    let trace_a = "bridge/tests/data/traceA_excerpt.mcap";
+    let hil = |trace: &str, log: &Path, extra: &[&str]| {
+        let mut args = vec!["hil", "--trace", trace, "--compare-log", s(log)];
+        args.extend(extra);
+        sheartwin(&args, 0)
+    };
+    // 5 ms against a 40 ms excerpt after its 40 ms of conditioning; or a --condition-s that
+    // puts the trace past the log's end.
+    for extra in [&[][..], &["--condition-s", "50"]] {
+        common::assert_refused(
+            &hil(trace_a, &short, extra),
+            &[
+                "does not match the trace",
+                "its samples cover twin time 0 to 0.005 s",
+            ],
+        );
+    }
+    // Long enough, but never given the trace's inputs.
+    common::assert_refused(
+        &hil(trace_a, &long, &[]),
+        &[
+            "not a run of this trace",
+            "no speed setpoint 0.4 at twin time 0 s",
+        ],
+    );
+    // A log judged against itself passes (exactly); a spec that judges nothing, or whose
+    // settling leaves no hold two samples, is refused.
+    let o = hil(s(&long), &long, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let empty = dir.join("empty.tolerance.toml");
+    std::fs::write(&empty, "").unwrap();
+    common::assert_refused(
+        &hil(s(&long), &long, &["--tolerance", s(&empty)]),
+        &["empty.tolerance.toml", "judges no channel"],
+    );
+    let settle = dir.join("settle.tolerance.toml");
+    std::fs::write(
+        &settle,
+        "settle_s = 5\n[channels.film_thickness_m]\nband_rel = 0.1\n",
+    )
+    .unwrap();
+    common::assert_refused(
+        &hil(s(&long), &long, &["--tolerance", s(&settle)]),
+        &["nothing to judge", "settle_s"],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Bad input is refused with exit status 2 and a message naming the problem, before DDS.
 #[test]
 fn bad_input_is_refused_before_any_dds() {
