@@ -45,5 +45,7 @@ rm -rf "$scratch"
 
 # Slurm: a one-node cluster (munged, slurmctld, slurmd, all in a scratch directory) started by the
 # test in its own private network namespace with only loopback up, as the DDS tests are, runs a
-# small job array, a throttled array after it, and one with a failing task.
+# small job array, a throttled array after it, and one with a failing task; then the tiny study's
+# arrays as `sheartwin study --emit slurm` writes them, collected into its report.
 bash tests/slurm/smoke.sh
+bash tests/slurm/study.sh "$target_dir/debug/sheartwin"

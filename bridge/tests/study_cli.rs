@@ -170,6 +170,54 @@ fn a_killed_study_resumes_running_only_what_is_missing() {
 }
 
 #[test]
+fn sigterm_stops_a_study_and_its_tasks_and_a_rerun_goes_on() {
+    let dir = study_dir("sigterm");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args([
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(&dir),
+            "--jobs",
+            "1",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while results(&dir).is_empty() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no result appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // To the study alone, as `kill` or a supervisor sends it: its tasks are its to end.
+    let sent = Instant::now();
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        sent.elapsed() < Duration::from_secs(5),
+        "took {:?} to stop",
+        sent.elapsed()
+    );
+    assert_eq!(o.status.code(), Some(143), "{}", stderr(&o));
+    assert!(stderr(&o).contains("run it again"), "{}", stderr(&o));
+    // No task outlived it: nothing more is written.
+    let kept = results(&dir).len();
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(results(&dir).len(), kept, "a task ran on after the study stopped");
+    let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));
+}
+
+#[test]
 fn single_tasks_run_as_a_scheduler_runs_them_and_collect_waits_for_all() {
     let dir = study_dir("tasks");
     let o = sheartwin(&[

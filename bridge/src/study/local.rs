@@ -1,6 +1,11 @@
 //! `sheartwin study --jobs N`: the tasks a study still needs, each as its own process (the
 //! same `--task` a Slurm array runs), `N` measuring runs at a time, then the timing runs one
 //! at a time so that no run is timed beside another.
+//!
+//! SIGINT, SIGTERM or SIGHUP stop it: no task is started after the signal, the running ones
+//! are killed and waited for (a task writes its bed and its result atomically, so an
+//! unfinished one leaves nothing behind), and the study exits 128 + the signal's number. Run it again and it
+//! goes on from the results on disk.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -46,6 +51,7 @@ pub fn run(
     jobs: usize,
     progress: &dyn Fn(Progress),
 ) -> Result<Outcome, BridgeError> {
+    let stop = crate::stop::install()?;
     layout.create()?;
     let todo = missing(plan, layout);
     let cached = plan.tasks() - todo.len();
@@ -71,6 +77,9 @@ pub fn run(
         let mut queue = batch.into_iter();
         let mut running: Vec<(usize, Child, PathBuf)> = Vec::new();
         loop {
+            if let Some(signal) = stop.signal() {
+                return Err(stopped(signal, running, done, total));
+            }
             while running.len() < width {
                 let Some(k) = queue.next() else { break };
                 let log = layout.logs().join(format!("task-{k}.log"));
@@ -104,6 +113,24 @@ pub fn run(
         ran: total,
         failed,
     })
+}
+
+/// Ends the running tasks after a stopping signal.
+fn stopped(
+    signal: crate::stop::Signal,
+    running: Vec<(usize, Child, PathBuf)>,
+    done: usize,
+    total: usize,
+) -> BridgeError {
+    for (_, mut child, _) in running {
+        // Already gone if it ended since the last look: nothing to kill then.
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    BridgeError::Interrupted {
+        signal,
+        what: format!("study stopped with {done} of {total} tasks done; run it again to go on"),
+    }
 }
 
 fn spawn(

@@ -44,6 +44,9 @@ pub struct Report {
     pub bands: Vec<f64>,
     /// CPU time of every measuring run and bed (their wall time on one thread each), s.
     pub measuring_wall_s: f64,
+    /// Lowest and highest 1-minute load average as the timing runs began: near 0 on a quiet
+    /// machine; above 1 the timings were taken beside other work and read slow.
+    pub timing_load_average: (f64, f64),
     pub references: Vec<ReferenceAt>,
     pub cases: Vec<CaseRow>,
     pub findings: Vec<Finding>,
@@ -150,6 +153,11 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
         .values()
         .map(|r| r.summary["wall_time_s"].as_f64().unwrap_or(0.0))
         .sum();
+    let loads = timings.values().flat_map(|t| t.values()).map(|t| t.load_average_1min);
+    let timing_load_average = (
+        loads.clone().fold(f64::INFINITY, f64::min),
+        loads.fold(f64::NEG_INFINITY, f64::max),
+    );
 
     let mut references = Vec::new();
     for point in &study.points {
@@ -274,6 +282,7 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
         physics_hash: crate::calibrate::PHYSICS_HASH.to_string(),
         bands: study.bands.clone(),
         measuring_wall_s,
+        timing_load_average,
         references,
         cases,
         findings,
@@ -430,11 +439,17 @@ pub fn error_text(e: &ChannelError) -> String {
 pub fn markdown(report: &Report) -> String {
     let mut md = format!(
         "# Study `{}`\n\nMachine: {}. Physics hash {}. Measuring runs: {:.0} s of one-thread wall time.\n\
+         Load average as the timings began: {:.1} to {:.1} (a quiet machine reads near 0).\n\
          Errors are relative to the reference (the mean over its seeds); `<x % (noise)` is a difference\n\
          below {NOISE_SIGMAS} x the larger of the combined standard error and the seed spread, reported as\n\
          that bound. RTF: real-time factor on one thread, median of the timing repeats.\n\n## Findings\n\n\
          | question | band | point | answer | RTF |\n|---|---|---|---|---|\n",
-        report.study, report.machine, report.physics_hash, report.measuring_wall_s
+        report.study,
+        report.machine,
+        report.physics_hash,
+        report.measuring_wall_s,
+        report.timing_load_average.0,
+        report.timing_load_average.1
     );
     for f in &report.findings {
         md += &format!(

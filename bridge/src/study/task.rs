@@ -36,6 +36,9 @@ pub struct TimingResult {
     pub real_time_factor: f64,
     pub particle_steps_per_s: f64,
     pub machine: String,
+    /// The 1-minute load average as the timing began (`/proc/loadavg`; NaN where there is
+    /// none): a figure timed beside other work is slower than the machine.
+    pub load_average_1min: f64,
 }
 
 /// The study's directories under `--out`.
@@ -110,6 +113,7 @@ pub fn execute(plan: &Plan, layout: &Layout, index: usize) -> Result<(), BridgeE
             let checkpoint = ensure_bed(layout, plan.bed(&run.bed))?;
             let scene = scene_of(&run.scene_toml)?;
             let n = steps(&scene, timing.sim_s);
+            let load_average_1min = load_average_1min();
             let mut walls = Vec::new();
             let mut particles = 0;
             for _ in 0..timing.repeats {
@@ -129,6 +133,7 @@ pub fn execute(plan: &Plan, layout: &Layout, index: usize) -> Result<(), BridgeE
                 real_time_factor: 1.0 / median,
                 particle_steps_per_s: particles as f64 / (median * scene.time.step_s),
                 machine,
+                load_average_1min,
             };
             write_whole(&layout.timing_result(&timing.key), &result)
         }
@@ -190,6 +195,14 @@ pub fn write_whole(path: &Path, value: &impl Serialize) -> Result<(), BridgeErro
     let text = serde_json::to_string_pretty(value).expect("study files serialise");
     std::fs::write(&tmp, text + "\n").map_err(|e| BridgeError::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| BridgeError::io(path, e))
+}
+
+/// The 1-minute load average, NaN where `/proc/loadavg` is missing.
+fn load_average_1min() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
 }
 
 /// The machine, in words: CPU model and core count.
