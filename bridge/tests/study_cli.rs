@@ -172,7 +172,7 @@ fn a_killed_study_resumes_running_only_what_is_missing() {
 #[test]
 fn sigterm_stops_a_study_and_its_tasks_and_a_rerun_goes_on() {
     let dir = study_dir("sigterm");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+    let child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
         .args([
             "study",
             path_str(&tiny()),
@@ -211,7 +211,11 @@ fn sigterm_stops_a_study_and_its_tasks_and_a_rerun_goes_on() {
     // No task outlived it: nothing more is written.
     let kept = results(&dir).len();
     std::thread::sleep(Duration::from_secs(2));
-    assert_eq!(results(&dir).len(), kept, "a task ran on after the study stopped");
+    assert_eq!(
+        results(&dir).len(),
+        kept,
+        "a task ran on after the study stopped"
+    );
     let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
     assert!(resumed.status.success(), "{}", stderr(&resumed));
     assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));

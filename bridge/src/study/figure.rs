@@ -67,8 +67,10 @@ fn file_safe(label: &str) -> String {
         .collect()
 }
 
-/// `(rtf, error, within noise)` of a case for a channel (or its worst channel).
-fn error_of(case: &CaseRow, channel: Option<&str>) -> Option<(f64, f64, bool)> {
+/// `(rtf, error, within noise)` of a case for a channel, or for its worst channel among
+/// those the reference resolves at the loosest band `judged_band` (a channel the reference
+/// cannot resolve would put every case at its noise bound).
+fn error_of(case: &CaseRow, channel: Option<&str>, judged_band: f64) -> Option<(f64, f64, bool)> {
     if !case.real_time_factor.is_finite() || case.label == "reference" {
         return None;
     }
@@ -77,12 +79,29 @@ fn error_of(case: &CaseRow, channel: Option<&str>) -> Option<(f64, f64, bool)> {
             let e = case.channels.get(c)?;
             (e.bound(), e.within_noise)
         }
-        None => (
-            case.worst_bound,
-            case.channels.values().all(|e| e.within_noise),
-        ),
+        None => {
+            let judged = || {
+                case.channels
+                    .values()
+                    .filter(|e| e.resolution_floor <= judged_band)
+            };
+            (
+                judged().map(|e| e.bound()).fold(0.0, f64::max),
+                judged().all(|e| e.within_noise),
+            )
+        }
     };
     Some((case.real_time_factor, error.max(FLOOR), noise))
+}
+
+/// A relative error as a percentage with as many digits as it needs (`20 %`, `0.5 %`).
+fn percent(fraction: f64) -> String {
+    let p = 100.0 * fraction;
+    if p >= 1.0 {
+        format!("{p:.0} %")
+    } else {
+        format!("{p:.1} %")
+    }
 }
 
 /// The cases not beaten by another at least as fast and at least as accurate.
@@ -102,12 +121,13 @@ fn pareto<'a>(cases: &[(&'a CaseRow, (f64, f64, bool))]) -> Vec<(&'a CaseRow, (f
 
 fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(), String> {
     let e = |err: &dyn std::fmt::Display| err.to_string();
+    let judged_band = report.bands.iter().fold(0.0, |a: f64, b| a.max(*b));
     let all: Vec<(usize, &CaseRow, (f64, f64, bool))> = report
         .cases
         .iter()
         .filter_map(|c| {
             let k = report.references.iter().position(|r| r.point == c.point)?;
-            error_of(c, channel).map(|p| (k, c, p))
+            error_of(c, channel, judged_band).map(|p| (k, c, p))
         })
         .collect();
     let (mut x_lo, mut x_hi) = (f64::INFINITY, 0.0f64);
@@ -125,7 +145,11 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
     }
     let title = match channel {
         Some(c) => format!("{}: {}", report.study, short(c)),
-        None => format!("{}: worst channel", report.study),
+        None => format!(
+            "{}: worst channel the reference resolves at {:.0} %",
+            report.study,
+            100.0 * judged_band
+        ),
     };
     let root = BitMapBackend::new(path, (1400, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
@@ -133,7 +157,7 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
         .caption(title, ("sans-serif", 24))
         .margin(20)
         .x_label_area_size(60)
-        .y_label_area_size(80)
+        .y_label_area_size(110)
         .build_cartesian_2d(
             (x_lo / 2.0..x_hi * 2.0).log_scale(),
             (y_lo..y_hi * 2.0).log_scale(),
@@ -146,7 +170,7 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
         .label_style(("sans-serif", 18))
         .axis_desc_style(("sans-serif", 20))
         .x_label_formatter(&|x| format!("{x:.0e}"))
-        .y_label_formatter(&|y| format!("{:.2} %", 100.0 * y))
+        .y_label_formatter(&|y| percent(*y))
         .draw()
         .map_err(|x| e(&x))?;
     for band in &report.bands {
@@ -195,6 +219,7 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
     }
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 18))
@@ -208,11 +233,12 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
 fn profile_figure(report: &Report, k: usize, path: &Path) -> Result<(), String> {
     let e = |err: &dyn std::fmt::Display| err.to_string();
     let reference = &report.references[k];
+    let judged_band = report.bands.iter().fold(0.0, |a: f64, b| a.max(*b));
     let mine: Vec<(&CaseRow, (f64, f64, bool))> = report
         .cases
         .iter()
         .filter(|c| c.point == reference.point)
-        .filter_map(|c| error_of(c, None).map(|p| (c, p)))
+        .filter_map(|c| error_of(c, None, judged_band).map(|p| (c, p)))
         .collect();
     let front = pareto(&mine);
     let series = |p: &serde_json::Value, key: &str| -> Vec<(f64, f64)> {

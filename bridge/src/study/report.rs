@@ -69,6 +69,9 @@ pub struct ReferenceChannel {
     pub sem: f64,
     /// Sample standard deviation of the seeds' means (NaN with one seed).
     pub seed_sd: f64,
+    /// The smallest relative difference any case could be told from here: the resolution
+    /// of a case with no noise of its own. A band below it cannot judge this channel.
+    pub resolution_floor: f64,
 }
 
 /// One case against the reference at its point.
@@ -108,6 +111,8 @@ pub struct ChannelError {
     pub relative: f64,
     /// The smallest relative difference told from noise here.
     pub resolution: f64,
+    /// The reference's own [`ReferenceChannel::resolution_floor`].
+    pub resolution_floor: f64,
     pub within_noise: bool,
 }
 
@@ -119,6 +124,10 @@ pub struct Finding {
     pub point: Option<String>,
     pub answer: String,
     pub real_time_factor: Option<f64>,
+    /// Channels the band cannot judge at this point (all points for a finding over
+    /// every point): the reference's own noise exceeds it. A case is still outside the
+    /// band when such a channel's error is told from noise and beyond it.
+    pub unjudged: Vec<String>,
 }
 
 /// Reads every result of `plan` under `layout` and judges them.
@@ -153,7 +162,10 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
         .values()
         .map(|r| r.summary["wall_time_s"].as_f64().unwrap_or(0.0))
         .sum();
-    let loads = timings.values().flat_map(|t| t.values()).map(|t| t.load_average_1min);
+    let loads = timings
+        .values()
+        .flat_map(|t| t.values())
+        .map(|t| t.load_average_1min);
     let timing_load_average = (
         loads.clone().fold(f64::INFINITY, f64::min),
         loads.fold(f64::NEG_INFINITY, f64::max),
@@ -187,7 +199,17 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
             } else {
                 f64::NAN
             };
-            channels.insert(name.to_string(), ReferenceChannel { mean, sem, seed_sd });
+            let resolution_floor =
+                NOISE_SIGMAS * sem.max(spread(seed_sd, stats.len())) / mean.abs();
+            channels.insert(
+                name.to_string(),
+                ReferenceChannel {
+                    mean,
+                    sem,
+                    seed_sd,
+                    resolution_floor,
+                },
+            );
         }
         references.push(ReferenceAt {
             point: point.label.clone(),
@@ -212,15 +234,9 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
         let mut channels = BTreeMap::new();
         for (name, r) in &reference.channels {
             let Some(st) = stats(s, name) else { continue };
-            let k = reference.seeds as f64;
             let combined = (st.sem * st.sem + r.sem * r.sem).sqrt();
-            let spread = if r.seed_sd.is_finite() {
-                r.seed_sd * (1.0 + 1.0 / k).sqrt()
-            } else {
-                0.0
-            };
-            // A reference seed against the seed mean it is part of is not a test of anything.
-            let resolution = NOISE_SIGMAS * combined.max(spread) / r.mean.abs();
+            let resolution =
+                NOISE_SIGMAS * combined.max(spread(r.seed_sd, reference.seeds)) / r.mean.abs();
             let relative = (st.mean - r.mean) / r.mean.abs();
             channels.insert(
                 name.clone(),
@@ -229,6 +245,7 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
                     sem: st.sem,
                     relative,
                     resolution,
+                    resolution_floor: r.resolution_floor,
                     within_noise: relative.abs() <= resolution,
                 },
             );
@@ -275,7 +292,7 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
             profiles: s["profiles"].clone(),
         });
     }
-    let findings = findings(study, &cases);
+    let findings = findings(study, &references, &cases);
     Ok(Report {
         study: study.name.clone(),
         machine,
@@ -288,6 +305,15 @@ pub fn collect(study: &StudyFile, plan: &Plan, layout: &Layout) -> Result<Report
         findings,
         skipped: plan.skipped.clone(),
     })
+}
+
+/// The spread of one seed's mean about a mean of `seeds` seeds (0 without a spread).
+fn spread(seed_sd: f64, seeds: usize) -> f64 {
+    if seed_sd.is_finite() {
+        seed_sd * (1.0 + 1.0 / seeds as f64).sqrt()
+    } else {
+        0.0
+    }
 }
 
 fn read<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, BridgeError> {
@@ -309,6 +335,8 @@ fn stats(summary: &serde_json::Value, path: &str) -> Option<BlockStats> {
 
 impl CaseRow {
     /// Every channel within `band`, and told apart from a `band` error (resolution below it).
+    /// Channels whose reference alone cannot resolve `band` are not judged (they are named
+    /// in the findings), unless their error is told from noise and beyond the band.
     pub fn within(&self, band: f64) -> Verdict {
         if self
             .channels
@@ -316,7 +344,11 @@ impl CaseRow {
             .any(|e| e.relative.abs() > band && !e.within_noise)
         {
             Verdict::Outside
-        } else if self.channels.values().any(|e| e.resolution > band) {
+        } else if self
+            .channels
+            .values()
+            .any(|e| e.resolution_floor <= band && e.resolution > band)
+        {
             Verdict::NotResolved
         } else {
             Verdict::Within
@@ -331,7 +363,21 @@ pub enum Verdict {
     NotResolved,
 }
 
-fn findings(study: &StudyFile, cases: &[CaseRow]) -> Vec<Finding> {
+/// The channels at `point` (every point when `None`) that `band` cannot judge, short names.
+fn unjudged(references: &[ReferenceAt], point: Option<&str>, band: f64) -> Vec<String> {
+    let mut names: Vec<String> = references
+        .iter()
+        .filter(|r| point.is_none_or(|p| r.point == p))
+        .flat_map(|r| r.channels.iter())
+        .filter(|(_, c)| !(c.resolution_floor <= band))
+        .map(|(n, _)| short(n))
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    names
+}
+
+fn findings(study: &StudyFile, references: &[ReferenceAt], cases: &[CaseRow]) -> Vec<Finding> {
     let mut out = Vec::new();
     for knob in &study.knobs {
         let Ok(values) = knob.settings() else {
@@ -379,6 +425,7 @@ fn findings(study: &StudyFile, cases: &[CaseRow]) -> Vec<Finding> {
                     point: Some(point.label.clone()),
                     answer: text,
                     real_time_factor: answer.map(|r| r.real_time_factor),
+                    unjudged: unjudged(references, Some(&point.label), band),
                 });
             }
         }
@@ -410,6 +457,7 @@ fn findings(study: &StudyFile, cases: &[CaseRow]) -> Vec<Finding> {
             point: None,
             answer: best.map_or_else(|| "none".into(), |(l, _)| l.to_string()),
             real_time_factor: best.map(|(_, r)| r),
+            unjudged: unjudged(references, None, band),
         });
     }
     out
@@ -443,7 +491,10 @@ pub fn markdown(report: &Report) -> String {
          Errors are relative to the reference (the mean over its seeds); `<x % (noise)` is a difference\n\
          below {NOISE_SIGMAS} x the larger of the combined standard error and the seed spread, reported as\n\
          that bound. RTF: real-time factor on one thread, median of the timing repeats.\n\n## Findings\n\n\
-         | question | band | point | answer | RTF |\n|---|---|---|---|---|\n",
+         Channels a band cannot judge (the reference's own noise exceeds it) are listed as not\n\
+         judged; a case is still outside a band when such a channel's error is told from noise\n\
+         and beyond it.\n\n\
+         | question | band | point | answer | RTF | not judged |\n|---|---|---|---|---|---|\n",
         report.study,
         report.machine,
         report.physics_hash,
@@ -453,12 +504,13 @@ pub fn markdown(report: &Report) -> String {
     );
     for f in &report.findings {
         md += &format!(
-            "| {} | {:.0} % | {} | {} | {} |\n",
+            "| {} | {:.0} % | {} | {} | {} | {} |\n",
             f.question,
             100.0 * f.band,
             f.point.as_deref().unwrap_or("all"),
             f.answer,
-            f.real_time_factor.map_or("".into(), |r| format!("{r:.2e}"))
+            f.real_time_factor.map_or("".into(), |r| format!("{r:.2e}")),
+            f.unjudged.join(", ")
         );
     }
     for r in &report.references {
@@ -528,4 +580,90 @@ pub fn short(name: &str) -> String {
     name.replace("normal_stress_pa.", "σ ")
         .replace("shear_stress_pa.", "τ ")
         .replace("film_thickness_m", "film")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error(relative: f64, resolution: f64, resolution_floor: f64) -> ChannelError {
+        ChannelError {
+            mean: 1.0 + relative,
+            sem: 0.0,
+            relative,
+            resolution,
+            resolution_floor,
+            within_noise: relative.abs() <= resolution,
+        }
+    }
+
+    fn case(channels: &[(&str, ChannelError)]) -> CaseRow {
+        CaseRow {
+            point: "p".into(),
+            seed: 1,
+            label: "step=2e-6".into(),
+            settings: Vec::new(),
+            run: String::new(),
+            particles: 1,
+            step_s: 1e-6,
+            wall_per_sim_s: BTreeMap::new(),
+            real_time_factor: 1.0,
+            particle_steps_per_s: 1.0,
+            mean_sweeps: 1.0,
+            unconverged_fraction: 0.0,
+            warnings: Vec::new(),
+            channels: channels.iter().map(|(n, e)| (n.to_string(), *e)).collect(),
+            worst: 0.0,
+            worst_channel: String::new(),
+            worst_bound: 0.0,
+            profiles: serde_json::Value::Null,
+        }
+    }
+
+    #[test]
+    fn a_band_judges_only_channels_its_reference_resolves() {
+        let band = 0.05;
+        // Film resolved (2 %) and within; a side wall whose reference alone resolves only
+        // 60 %: not judged, so the case is within.
+        let mut c = case(&[
+            ("film_thickness_m", error(0.01, 0.02, 0.015)),
+            ("shear_stress_pa.inner", error(0.3, 0.64, 0.6)),
+        ]);
+        assert_eq!(c.within(band), Verdict::Within);
+        // The same side wall 90 % off, beyond its noise: outside, judged or not.
+        c.channels
+            .insert("shear_stress_pa.inner".into(), error(0.9, 0.64, 0.6));
+        assert_eq!(c.within(band), Verdict::Outside);
+        // A channel the reference resolves but this case does not (its own noise): not
+        // resolved.
+        let c = case(&[("film_thickness_m", error(0.01, 0.08, 0.015))]);
+        assert_eq!(c.within(band), Verdict::NotResolved);
+        // A NaN floor (no reference figure) is never judged.
+        let c = case(&[("film_thickness_m", error(0.01, f64::NAN, f64::NAN))]);
+        assert_eq!(c.within(band), Verdict::Within);
+
+        let reference = ReferenceAt {
+            point: "p".into(),
+            seeds: 3,
+            channels: [("film_thickness_m", 0.015), ("shear_stress_pa.inner", 0.6)]
+                .into_iter()
+                .map(|(n, floor)| {
+                    (
+                        n.to_string(),
+                        ReferenceChannel {
+                            mean: 1.0,
+                            sem: 0.0,
+                            seed_sd: 0.0,
+                            resolution_floor: floor,
+                        },
+                    )
+                })
+                .collect(),
+            profiles: serde_json::Value::Null,
+        };
+        let refs = [reference];
+        assert_eq!(unjudged(&refs, Some("p"), band), ["τ inner"]);
+        assert!(unjudged(&refs, None, 0.7).is_empty());
+        assert!(unjudged(&refs, Some("other"), band).is_empty());
+    }
 }
