@@ -69,7 +69,7 @@ fn file_safe(label: &str) -> String {
 
 /// `(rtf, error, within noise)` of a case for a channel, or for its worst channel among
 /// those the reference resolves at the loosest band `judged_band` (a channel the reference
-/// cannot resolve would put every case at its noise bound).
+/// cannot resolve would put every case at its noise bound); `None` where nothing is judged.
 fn error_of(case: &CaseRow, channel: Option<&str>, judged_band: f64) -> Option<(f64, f64, bool)> {
     if !case.real_time_factor.is_finite() || case.label == "reference" {
         return None;
@@ -85,6 +85,8 @@ fn error_of(case: &CaseRow, channel: Option<&str>, judged_band: f64) -> Option<(
                     .values()
                     .filter(|e| e.resolution_floor <= judged_band)
             };
+            // A case with no channel judged has no point to draw.
+            judged().next()?;
             (
                 judged().map(|e| e.bound()).fold(0.0, f64::max),
                 judged().all(|e| e.within_noise),

@@ -363,6 +363,19 @@ pub enum Verdict {
     NotResolved,
 }
 
+/// The answer at a point and band where the reference resolves no channel: any setting
+/// would pass, which says nothing.
+const NOTHING_JUDGED: &str = "nothing judged: the reference resolves no channel at this band";
+
+/// Whether the reference at `point` resolves at least one channel at `band`.
+fn judges_any(references: &[ReferenceAt], point: &str, band: f64) -> bool {
+    references
+        .iter()
+        .filter(|r| r.point == point)
+        .flat_map(|r| r.channels.values())
+        .any(|c| c.resolution_floor <= band)
+}
+
 /// The channels at `point` (every point when `None`) that `band` cannot judge, short names.
 fn unjudged(references: &[ReferenceAt], point: Option<&str>, band: f64) -> Vec<String> {
     let mut names: Vec<String> = references
@@ -385,6 +398,18 @@ fn findings(study: &StudyFile, references: &[ReferenceAt], cases: &[CaseRow]) ->
         };
         for point in &study.points {
             for &band in &study.bands {
+                let question = format!("{}: cheapest value within the band", knob.name);
+                if !judges_any(references, &point.label, band) {
+                    out.push(Finding {
+                        question,
+                        band,
+                        point: Some(point.label.clone()),
+                        answer: NOTHING_JUDGED.into(),
+                        real_time_factor: None,
+                        unjudged: unjudged(references, Some(&point.label), band),
+                    });
+                    continue;
+                }
                 // Values in order, most accurate first: the last one up to which all pass.
                 let mut answer = None;
                 let mut stopped = None;
@@ -420,7 +445,7 @@ fn findings(study: &StudyFile, references: &[ReferenceAt], cases: &[CaseRow]) ->
                     (None, None) => "no value ran".into(),
                 };
                 out.push(Finding {
-                    question: format!("{}: cheapest value within the band", knob.name),
+                    question,
                     band,
                     point: Some(point.label.clone()),
                     answer: text,
@@ -451,11 +476,21 @@ fn findings(study: &StudyFile, references: &[ReferenceAt], cases: &[CaseRow]) ->
                 best = Some((label, slowest));
             }
         }
+        let blind: Vec<&str> = study
+            .points
+            .iter()
+            .map(|p| p.label.as_str())
+            .filter(|p| !judges_any(references, p, band))
+            .collect();
+        let mut answer = best.map_or_else(|| "none".into(), |(l, _)| l.to_string());
+        if !blind.is_empty() {
+            answer += &format!(" (nothing judged at {})", blind.join(", "));
+        }
         out.push(Finding {
             question: "cheapest setting within the band at every point".into(),
             band,
             point: None,
-            answer: best.map_or_else(|| "none".into(), |(l, _)| l.to_string()),
+            answer,
             real_time_factor: best.map(|(_, r)| r),
             unjudged: unjudged(references, None, band),
         });
@@ -665,5 +700,6 @@ mod tests {
         assert_eq!(unjudged(&refs, Some("p"), band), ["τ inner"]);
         assert!(unjudged(&refs, None, 0.7).is_empty());
         assert!(unjudged(&refs, Some("other"), band).is_empty());
+        assert!(judges_any(&refs, "p", band) && !judges_any(&refs, "p", 0.01));
     }
 }
