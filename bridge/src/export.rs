@@ -45,8 +45,17 @@ pub const WIDE_COLUMNS: [&str; 10] = [
 /// The documented range of load setpoints the node accepts (channel table).
 const LOAD_SETPOINT_RANGE_PA: (f64, f64) = (1.0, 100_000.0);
 
-/// Exports as the arguments say; returns the files written.
-pub fn run(args: &ExportArgs) -> Result<Vec<PathBuf>, BridgeError> {
+/// What an export wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Exported {
+    pub files: Vec<PathBuf>,
+    /// Messages read on the twin's channels: 0 for the complete log of a run that stopped
+    /// before its first sample (nothing but `--wide`'s header is written then).
+    pub messages: u64,
+}
+
+/// Exports as the arguments say.
+pub fn run(args: &ExportArgs) -> Result<Exported, BridgeError> {
     // The directory itself is created; the directory it goes in must exist.
     if !args.csv.is_dir() {
         crate::outputs::check(&[("--csv", &args.csv)], &[("FILE", &args.file)])?;
@@ -221,8 +230,9 @@ fn rows(
     }])
 }
 
-/// Writes the CSV files of `file` under `dir`; returns their paths.
-pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Vec<PathBuf>, BridgeError> {
+/// Writes the CSV files of `file` under `dir`. A file without any of the twin's channels is
+/// no log of the twin: refused (exit 2) rather than exported to nothing.
+pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeError> {
     let bytes = read::load(file)?;
     let summary = read::summary(file, &bytes)?;
     let run = read::metadata(file, &bytes, &summary, RUN_METADATA)?.unwrap_or_default();
@@ -233,12 +243,37 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Vec<PathBuf>, Bridg
         .iter()
         .map(|c| (c.resolve(namespace), c.id))
         .collect();
+    if !summary
+        .channels
+        .values()
+        .any(|c| by_topic.contains_key(&c.topic))
+    {
+        let mut topics: Vec<&str> = summary
+            .channels
+            .values()
+            .map(|c| c.topic.as_str())
+            .collect();
+        topics.sort_unstable();
+        return Err(read::bad(
+            file,
+            format!(
+                "not a log of the twin: none of its channels is one of the twin's under namespace {namespace} ({})",
+                if topics.is_empty() {
+                    "it has no channels".to_string()
+                } else {
+                    format!("it has {}", topics.join(", "))
+                }
+            ),
+        ));
+    }
+    let mut messages = 0;
     let mut tables: BTreeMap<String, (ChannelId, Vec<Row>)> = BTreeMap::new();
     for m in read::messages(file, &bytes)? {
         // Channels that are not the twin's (another tool's) are left out.
         let Some(&id) = by_topic.get(&m.channel.topic) else {
             continue;
         };
+        messages += 1;
         let log_time_s = m.log_time as f64 / 1e9;
         let new = rows(file, id, &m.channel.topic, &m.data, log_time_s)?;
         tables
@@ -277,7 +312,10 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Vec<PathBuf>, Bridg
             written.push(path);
         }
     }
-    Ok(written)
+    Ok(Exported {
+        files: written,
+        messages,
+    })
 }
 
 fn write(path: &Path, text: &str) -> Result<(), BridgeError> {

@@ -69,8 +69,14 @@ fn main() {
             )
         }),
         Some(Command::Recover(args)) => recover(args),
-        Some(Command::Export(args)) => export::run(&args).map(|written| {
-            for p in written {
+        Some(Command::Export(args)) => export::run(&args).map(|e| {
+            if e.messages == 0 {
+                eprintln!(
+                    "sheartwin: {}: a complete log with no message on the twin's channels (its run stopped before the first sample): nothing to export",
+                    args.file.display()
+                );
+            }
+            for p in e.files {
                 eprintln!("sheartwin: wrote {}", p.display());
             }
         }),
@@ -118,15 +124,22 @@ fn recover(args: RecoverArgs) -> Result<(), BridgeError> {
         .clone()
         .unwrap_or_else(|| args.file.with_extension("recovered.mcap"));
     let r = mcap_log::recover(&args.file, &out)?;
+    let mut lost = Vec::new();
+    if r.cut_short {
+        lost.push("the input's last, unfinished chunk is lost".to_string());
+    }
+    lost.push(format!("damaged chunks skipped: {}", r.skipped_chunks));
+    if r.rebuilt_channels {
+        lost.push("the channels rebuilt from the channel table".into());
+    }
+    if r.orphans > 0 {
+        lost.push(format!("{} messages without a channel left out", r.orphans));
+    }
     eprintln!(
-        "sheartwin: recovered {} messages into {}{}",
+        "sheartwin: recovered {} messages into {} ({})",
         r.messages,
         out.display(),
-        if r.cut_short {
-            " (the input's last, unfinished chunk is lost)"
-        } else {
-            ""
-        }
+        lost.join("; ")
     );
     Ok(())
 }

@@ -189,7 +189,10 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
         r,
         Recovered {
             messages: 2,
-            cut_short: true
+            cut_short: true,
+            skipped_chunks: 0,
+            rebuilt_channels: false,
+            orphans: 0,
         }
     );
     let bytes = std::fs::read(&out).unwrap();
@@ -198,6 +201,88 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
     assert_eq!(summary.channels.len(), CHANNELS.len());
     assert_eq!(summary.metadata_indexes.len(), 2);
     assert!(crate::export::export(&out, &dir.join("csv"), false).is_ok());
+}
+
+/// A log of `n` DAQ samples (the first golden sample, restamped every ms) over several
+/// chunks: its bytes, its chunk indexes and its message count.
+fn multi_chunk_log(dir: &Path, n: usize) -> (Vec<u8>, Vec<mcap::records::ChunkIndex>, u64) {
+    let scene = small_scene();
+    let info = RunInfo::new(&scene, "fast", "/sheartwin", true).unwrap();
+    let path = dir.join("full.mcap");
+    let mut log = McapLog::create(&path, &info).unwrap();
+    let geometry = WireGeometry::from_scene(&scene);
+    let base = golden_samples()[0].clone();
+    for k in 1..=n {
+        let s = twin::DaqSample {
+            time_s: k as f64 * 1e-3,
+            ..base.clone()
+        };
+        log.write_daq(&daq_messages(&s, &geometry), 0).unwrap();
+    }
+    let total = log.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let chunks = Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    (bytes, chunks, total)
+}
+
+/// Flips bytes in the middle of chunk `c`'s compressed data.
+fn damaged(bytes: &[u8], c: &mcap::records::ChunkIndex) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    let mid = (c.chunk_start_offset + c.chunk_length / 2) as usize;
+    for x in &mut b[mid..mid + 16] {
+        *x ^= 0xA5;
+    }
+    b
+}
+
+#[test]
+fn recover_keeps_every_intact_chunk_whichever_is_damaged() {
+    let dir = scratch("damaged");
+    let (bytes, chunks, total) = multi_chunk_log(&dir, 1500);
+    // The writer's first chunk holds the schemas and channels; two or more hold messages.
+    assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+    let summary = Summary::read(&bytes).unwrap().unwrap();
+    let in_chunk = |c| summary.stream_chunk(&bytes, c).unwrap().count() as u64;
+    assert_eq!(in_chunk(&chunks[0]), 0);
+    let cut_at = mcap::read::footer(&bytes).unwrap().summary_start as usize;
+    let cases = [
+        // The first chunk: a complete file's summary still names every channel.
+        ("first", damaged(&bytes, &chunks[0]), total, false),
+        // ... and cut before its summary, as a killed run: channels rebuilt from the table.
+        (
+            "first, cut",
+            damaged(&bytes, &chunks[0])[..cut_at].to_vec(),
+            total,
+            true,
+        ),
+        // A chunk of messages: the others kept.
+        (
+            "second",
+            damaged(&bytes, &chunks[1]),
+            total - in_chunk(&chunks[1]),
+            false,
+        ),
+    ];
+    for (what, file, kept, rebuilt) in cases {
+        let input = dir.join("damaged.mcap");
+        std::fs::write(&input, &file).unwrap();
+        let out = dir.join("fixed.mcap");
+        let _ = std::fs::remove_file(&out);
+        let r = recover(&input, &out).unwrap();
+        assert_eq!(
+            (r.messages, r.skipped_chunks, r.rebuilt_channels, r.orphans),
+            (kept, 1, rebuilt, 0),
+            "{what}"
+        );
+        assert!(kept > 0 && kept <= total);
+        let fixed = std::fs::read(&out).unwrap();
+        let summary = Summary::read(&fixed).unwrap().unwrap();
+        assert_eq!(summary.stats.unwrap().message_count, kept, "{what}");
+        assert_eq!(summary.channels.len(), CHANNELS.len(), "{what}");
+        assert_eq!(summary.metadata_indexes.len(), 2, "{what}");
+        let e = crate::export::export(&out, &dir.join("csv"), false).unwrap();
+        assert_eq!(e.messages, kept, "{what}");
+    }
 }
 
 #[test]
