@@ -390,6 +390,38 @@ fn bad_csvs_are_refused_naming_row_and_column() {
         &[],
         &["row 5 (line 6)", "time_s", "not after", "strictly increase"],
     );
+    // After row 4's 0.0635 s by 0.1 ns: the same nanosecond.
+    let same_ns = edited_excerpt("same-ns.csv", |t| set_cell(t, 5, 0, "0.0635000001"));
+    assert_refused(
+        &same_ns,
+        &[],
+        &[
+            "row 5 (line 6)",
+            "time 0.0635000001 s is not after the previous row's 0.0635 s",
+            "rounded to the nanosecond",
+        ],
+    );
+    // Another locale's CSV dialect: semicolons (and decimal commas), or tabs.
+    let semicolons = edited_excerpt("semicolons.csv", |t| t.replace(',', ";").replace('.', ","));
+    assert_refused(
+        &semicolons,
+        &[],
+        &[
+            "header: one column",
+            "separated by semicolons",
+            "comma-separated",
+        ],
+    );
+    let tabs = edited_excerpt("tabs.csv", |t| t.replace(',', "\t"));
+    assert_refused(
+        &tabs,
+        &[],
+        &[
+            "header: one column",
+            "time_s\\ttrough_speed_m_s",
+            "separated by tabs",
+        ],
+    );
     let negative = edited_excerpt("negative.csv", |t| set_cell(t, 1, 0, "-0.0005"));
     assert_refused(&negative, &[], &["row 1 (line 2)", "time_s", "negative"]);
     let nan = edited_excerpt("nan.csv", |t| set_cell(t, 7, 3, "NaN"));

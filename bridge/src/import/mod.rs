@@ -182,6 +182,15 @@ impl Trace {
     }
 }
 
+/// The separator of a header that reads as one column holding `;` or a tab, by name.
+fn other_separator(header: &[String]) -> Option<&'static str> {
+    match header {
+        [only] if only.contains(';') => Some("semicolons"),
+        [only] if only.contains('\t') => Some("tabs"),
+        _ => None,
+    }
+}
+
 fn ns_as_s(ns: u64) -> f64 {
     ns as f64 / 1e9
 }
@@ -220,6 +229,13 @@ pub fn read_trace(path: &Path, mapping: &Mapping) -> Result<Trace, BridgeError> 
         .map(|h| format!("`{h}`"))
         .collect();
     if !unknown.is_empty() {
+        // A lab's export in another CSV dialect reads as one column of joined names.
+        if let Some(separator) = other_separator(&header) {
+            return Err(bad(format!(
+                "header: one column {:?}, its names separated by {separator}: sheartwin imports comma-separated CSV with `.` as the decimal point (export or convert it so)",
+                header[0]
+            )));
+        }
         return Err(bad(format!(
             "unknown column {}: map it in a --map file or list it under `ignore`",
             unknown.join(", ")
@@ -274,7 +290,7 @@ pub fn read_trace(path: &Path, mapping: &Mapping) -> Result<Trace, BridgeError> 
                         return Err(at(
                             &c.column,
                             format!(
-                                "time {value} s is not after the previous row's {} s (times must strictly increase)",
+                                "time {value} s is not after the previous row's {} s once rounded to the nanosecond (log times are whole nanoseconds; times must strictly increase)",
                                 ns_as_s(previous)
                             ),
                         ));
