@@ -3,6 +3,8 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use clap::Args;
@@ -230,12 +232,13 @@ fn rows(
     }])
 }
 
-/// Writes the CSV files of `file` under `dir`. A file without any of the twin's channels is
-/// no log of the twin: refused (exit 2) rather than exported to nothing.
+/// Writes the CSV files of `file` under `dir`, streaming: per-channel rows are written as
+/// their messages are read, a chunk at a time. A file without any of the twin's channels is
+/// no log of the twin: refused (exit 2) rather than exported to nothing. On an error the
+/// files begun are removed.
 pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeError> {
-    let bytes = read::load(file)?;
-    let summary = read::summary(file, &bytes)?;
-    let run = read::metadata(file, &bytes, &summary, RUN_METADATA)?.unwrap_or_default();
+    let mut log = read::Log::open(file)?;
+    let run = log.metadata(RUN_METADATA)?.unwrap_or_default();
     let namespace = run
         .get("namespace")
         .map_or(DEFAULT_NAMESPACE, String::as_str);
@@ -243,12 +246,14 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeErr
         .iter()
         .map(|c| (c.resolve(namespace), c.id))
         .collect();
-    if !summary
+    if !log
+        .summary
         .channels
         .values()
         .any(|c| by_topic.contains_key(&c.topic))
     {
-        let mut topics: Vec<&str> = summary
+        let mut topics: Vec<&str> = log
+            .summary
             .channels
             .values()
             .map(|c| c.topic.as_str())
@@ -266,9 +271,76 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeErr
             ),
         ));
     }
+    let created_dir = !dir.is_dir();
+    std::fs::create_dir_all(dir).map_err(|e| BridgeError::io(dir, e))?;
+    let mut sink = if wide {
+        Sink::Wide(WideTable::default())
+    } else {
+        Sink::Channels(BTreeMap::new())
+    };
+    let streamed = stream(&log, dir, &by_topic, &mut sink);
+    let (files, result) = match sink {
+        Sink::Channels(open) => {
+            let files: Vec<PathBuf> = open.values().map(|(path, _)| path.clone()).collect();
+            let result = streamed.and_then(|n| {
+                for (path, out) in open.into_values() {
+                    finish(&path, out)?;
+                }
+                Ok(n)
+            });
+            (files, result)
+        }
+        // wide.csv is begun only once every message was read.
+        Sink::Wide(table) => match streamed {
+            Err(e) => (Vec::new(), Err(e)),
+            Ok(n) => {
+                let path = dir.join("wide.csv");
+                let initial_load_pa = run
+                    .get("scene_toml")
+                    .and_then(|t| t.parse::<toml::Table>().ok())
+                    .and_then(|t| t.get("drive")?.get("load_pa")?.as_float());
+                let written = create(&path).and_then(|out| {
+                    let out = table
+                        .write(out, initial_load_pa)
+                        .map_err(|e| BridgeError::io(&path, e))?;
+                    finish(&path, out)
+                });
+                (vec![path], written.map(|()| n))
+            }
+        },
+    };
+    match result {
+        Ok(messages) => Ok(Exported { files, messages }),
+        Err(e) => {
+            // Half a table is no export: take back what was begun.
+            for path in &files {
+                let _ = std::fs::remove_file(path);
+            }
+            if created_dir {
+                let _ = std::fs::remove_dir(dir);
+            }
+            Err(e)
+        }
+    }
+}
+
+/// Where rows go: one open CSV file per topic (with its path), or the wide table's columns.
+enum Sink {
+    Channels(BTreeMap<String, (PathBuf, BufWriter<File>)>),
+    Wide(WideTable),
+}
+
+/// Reads every message of `log` into `sink`; the count on the twin's channels.
+fn stream(
+    log: &read::Log,
+    dir: &Path,
+    by_topic: &BTreeMap<String, ChannelId>,
+    sink: &mut Sink,
+) -> Result<u64, BridgeError> {
+    let file = &log.path;
     let mut messages = 0;
-    let mut tables: BTreeMap<String, (ChannelId, Vec<Row>)> = BTreeMap::new();
-    for m in read::messages(file, &bytes)? {
+    for m in log.messages()? {
+        let m = m?;
         // Channels that are not the twin's (another tool's) are left out.
         let Some(&id) = by_topic.get(&m.channel.topic) else {
             continue;
@@ -276,121 +348,144 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeErr
         messages += 1;
         let log_time_s = m.log_time as f64 / 1e9;
         let new = rows(file, id, &m.channel.topic, &m.data, log_time_s)?;
-        tables
-            .entry(m.channel.topic.clone())
-            .or_insert_with(|| (id, Vec::new()))
-            .1
-            .extend(new);
-    }
-    std::fs::create_dir_all(dir).map_err(|e| BridgeError::io(dir, e))?;
-    let mut written = Vec::new();
-    if wide {
-        let path = dir.join("wide.csv");
-        let initial_load_pa = run
-            .get("scene_toml")
-            .and_then(|t| t.parse::<toml::Table>().ok())
-            .and_then(|t| t.get("drive")?.get("load_pa")?.as_float());
-        write(&path, &wide_table(&tables, initial_load_pa))?;
-        written.push(path);
-    } else {
-        for (topic, (id, rows)) in &tables {
-            let mut out = String::from("log_time_s,stamp_s");
-            for c in columns(*id) {
-                let _ = write!(out, ",{c}");
-            }
-            out.push('\n');
-            for r in rows {
-                let _ = write!(out, "{},{}", num(r.log_time_s), num(r.stamp_s));
-                for v in &r.values {
-                    let _ = write!(out, ",{v}");
+        match sink {
+            Sink::Wide(table) => table.add(id, &new),
+            Sink::Channels(files) => {
+                let topic = &m.channel.topic;
+                if !files.contains_key(topic) {
+                    let name = format!("{}.csv", topic.trim_start_matches('/').replace('/', "__"));
+                    let path = dir.join(name);
+                    let mut out = create(&path)?;
+                    let mut header = String::from("log_time_s,stamp_s");
+                    for c in columns(id) {
+                        let _ = write!(header, ",{c}");
+                    }
+                    writeln!(out, "{header}").map_err(|e| BridgeError::io(&path, e))?;
+                    files.insert(topic.clone(), (path, out));
                 }
-                out.push('\n');
+                let (path, out) = files.get_mut(topic).expect("inserted above");
+                for r in &new {
+                    write_row(out, r).map_err(|e| BridgeError::io(path.as_path(), e))?;
+                }
             }
-            let name = format!("{}.csv", topic.trim_start_matches('/').replace('/', "__"));
-            let path = dir.join(name);
-            write(&path, &out)?;
-            written.push(path);
         }
     }
-    Ok(Exported {
-        files: written,
-        messages,
-    })
+    Ok(messages)
 }
 
-fn write(path: &Path, text: &str) -> Result<(), BridgeError> {
-    std::fs::write(path, text).map_err(|e| BridgeError::io(path, e))
-}
-
-/// One row per DAQ stamp (the `/clock` stamps); each channel's value at that stamp, empty
-/// where it has none. The load setpoint is the scene's (an imported trace has none, but a
-/// `setpoint/load` at its start), then each in-range `setpoint/load` from its effective time
-/// on (its stamp, or its arrival when stamped zero or earlier).
-fn wide_table(
-    tables: &BTreeMap<String, (ChannelId, Vec<Row>)>,
-    initial_load_pa: Option<f64>,
-) -> String {
-    let find = |id: ChannelId| tables.values().find(|(i, _)| *i == id).map(|(_, r)| r);
-    let at = |id: ChannelId, col: usize| -> BTreeMap<u64, String> {
-        find(id)
-            .into_iter()
-            .flatten()
-            .map(|r| {
-                (
-                    crate::mcap_log::sim_log_time_ns(r.stamp_s),
-                    r.values[col].clone(),
-                )
-            })
-            .collect()
-    };
-    let stamps: Vec<u64> = find(ChannelId::Clock)
-        .into_iter()
-        .flatten()
-        .map(|r| crate::mcap_log::sim_log_time_ns(r.stamp_s))
-        .collect();
-    let columns = [
-        at(ChannelId::TroughVelocity, 0),
-        at(ChannelId::FilmThickness, 0),
-        at(ChannelId::SectionLidForce, 1),
-        at(ChannelId::SectionLidForce, 0),
-        at(ChannelId::SectionBottomForce, 1),
-        at(ChannelId::SectionBottomForce, 0),
-        at(ChannelId::LidLoadCell, 1),
-        at(ChannelId::LidLoadCell, 0),
-    ];
-    let mut setpoints: Vec<(u64, f64)> = find(ChannelId::LoadSetpoint)
-        .into_iter()
-        .flatten()
-        .filter_map(|r| {
-            let v: f64 = r.values[0].parse().ok()?;
-            let (lo, hi) = LOAD_SETPOINT_RANGE_PA;
-            let effective_s = r.stamp_s.max(r.log_time_s);
-            (v.is_finite() && (lo..=hi).contains(&v))
-                .then_some((crate::mcap_log::sim_log_time_ns(effective_s), v))
-        })
-        .collect();
-    setpoints.sort_by_key(|s| s.0);
-    let mut out = WIDE_COLUMNS.join(",");
-    out.push('\n');
-    let mut load = initial_load_pa;
-    let mut next = 0;
-    for t in stamps {
-        while next < setpoints.len() && setpoints[next].0 <= t {
-            load = Some(setpoints[next].1);
-            next += 1;
-        }
-        let cell = |c: &BTreeMap<u64, String>| c.get(&t).cloned().unwrap_or_default();
-        let _ = write!(
-            out,
-            "{},{},{}",
-            num(t as f64 / 1e9),
-            cell(&columns[0]),
-            load.map(num).unwrap_or_default()
-        );
-        for c in &columns[1..] {
-            let _ = write!(out, ",{}", cell(c));
-        }
-        out.push('\n');
+fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
+    write!(out, "{},{}", num(r.log_time_s), num(r.stamp_s))?;
+    for v in &r.values {
+        write!(out, ",{v}")?;
     }
-    out
+    writeln!(out)
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, BridgeError> {
+    Ok(BufWriter::new(
+        File::create(path).map_err(|e| BridgeError::io(path, e))?,
+    ))
+}
+
+fn finish(path: &Path, out: BufWriter<File>) -> Result<(), BridgeError> {
+    out.into_inner()
+        .map(drop)
+        .map_err(|e| BridgeError::io(path, e.into_error()))
+}
+
+/// The wide table's columns (after time and the load setpoint), in [`WIDE_COLUMNS`] order:
+/// the channel and the index of its value.
+const WIDE_SOURCES: [(ChannelId, usize); 8] = [
+    (ChannelId::TroughVelocity, 0),
+    (ChannelId::FilmThickness, 0),
+    (ChannelId::SectionLidForce, 1),
+    (ChannelId::SectionLidForce, 0),
+    (ChannelId::SectionBottomForce, 1),
+    (ChannelId::SectionBottomForce, 0),
+    (ChannelId::LidLoadCell, 1),
+    (ChannelId::LidLoadCell, 0),
+];
+
+/// What `--wide` keeps while the log streams by: a join on the stamp can only be written
+/// once every channel has been read, so it holds the numbers (not the messages) of each
+/// DAQ stamp, about 90 bytes a sample.
+#[derive(Default)]
+struct WideTable {
+    /// The `/clock` stamps, in file order: the table's rows.
+    stamps: Vec<u64>,
+    /// Per stamp, the [`WIDE_SOURCES`] values (the last one logged) and which are present.
+    cells: BTreeMap<u64, (u8, [f64; 8])>,
+    /// In-range load setpoints at their effective times.
+    setpoints: Vec<(u64, f64)>,
+}
+
+impl WideTable {
+    fn add(&mut self, id: ChannelId, rows: &[Row]) {
+        for r in rows {
+            let t = crate::mcap_log::sim_log_time_ns(r.stamp_s);
+            match id {
+                ChannelId::Clock => self.stamps.push(t),
+                ChannelId::LoadSetpoint => {
+                    let (lo, hi) = LOAD_SETPOINT_RANGE_PA;
+                    let effective_s = r.stamp_s.max(r.log_time_s);
+                    if let Some(v) = r.values[0]
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|v| v.is_finite() && (lo..=hi).contains(v))
+                    {
+                        self.setpoints
+                            .push((crate::mcap_log::sim_log_time_ns(effective_s), v));
+                    }
+                }
+                _ => {
+                    for (k, &(source, col)) in WIDE_SOURCES.iter().enumerate() {
+                        if source != id {
+                            continue;
+                        }
+                        // The values are `num` texts of f64s: they parse back exactly.
+                        let Ok(v) = r.values[col].parse::<f64>() else {
+                            continue;
+                        };
+                        let cell = self.cells.entry(t).or_insert((0, [0.0; 8]));
+                        cell.0 |= 1 << k;
+                        cell.1[k] = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// One row per DAQ stamp (the `/clock` stamps); each channel's value at that stamp, empty
+    /// where it has none. The load setpoint is the scene's (an imported trace has none, but a
+    /// `setpoint/load` at its start), then each in-range `setpoint/load` from its effective
+    /// time on (its stamp, or its arrival when stamped zero or earlier).
+    fn write<W: Write>(&self, mut out: W, initial_load_pa: Option<f64>) -> std::io::Result<W> {
+        let mut setpoints = self.setpoints.clone();
+        setpoints.sort_by_key(|s| s.0);
+        writeln!(out, "{}", WIDE_COLUMNS.join(","))?;
+        let mut load = initial_load_pa;
+        let mut next = 0;
+        for &t in &self.stamps {
+            while next < setpoints.len() && setpoints[next].0 <= t {
+                load = Some(setpoints[next].1);
+                next += 1;
+            }
+            let cell = |k: usize| match self.cells.get(&t) {
+                Some((present, values)) if present & (1 << k) != 0 => num(values[k]),
+                _ => String::new(),
+            };
+            write!(
+                out,
+                "{},{},{}",
+                num(t as f64 / 1e9),
+                cell(0),
+                load.map(num).unwrap_or_default()
+            )?;
+            for k in 1..WIDE_SOURCES.len() {
+                write!(out, ",{}", cell(k))?;
+            }
+            writeln!(out)?;
+        }
+        Ok(out)
+    }
 }

@@ -215,10 +215,9 @@ fn parse_seconds(path: &Path, key: &str, text: &str) -> Result<f64, BridgeError>
 impl Trace {
     /// Reads a trace (an imported trace or a run log); every problem is a clear error.
     pub fn read(path: &Path) -> Result<Trace, BridgeError> {
-        let bytes = read::load(path)?;
-        let summary = read::summary(path, &bytes)?;
-        let run = read::metadata(path, &bytes, &summary, RUN_METADATA)?;
-        let imported = read::metadata(path, &bytes, &summary, TRACE_METADATA)?;
+        let mut log = read::Log::open(path)?;
+        let run = log.metadata(RUN_METADATA)?;
+        let imported = log.metadata(TRACE_METADATA)?;
         let (is_run_log, meta) = match (run, imported) {
             (_, Some(m)) => (false, m),
             (Some(m), None) => (true, m),
@@ -231,7 +230,9 @@ impl Trace {
         };
         let mut series: BTreeMap<Quantity, Series> = BTreeMap::new();
         let mut inputs = Vec::new();
-        for m in read::messages(path, &bytes)? {
+        // Streamed: only the compared numbers and the inputs are kept, not the messages.
+        for m in log.messages()? {
+            let m = m?;
             let topic = m.channel.topic.as_str();
             let Some(id) = channel_of(topic) else {
                 continue;

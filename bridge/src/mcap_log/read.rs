@@ -1,10 +1,18 @@
-//! Reading our logs back (recover, export, replay): whole files in memory, every failure a
-//! clear error naming the file.
+//! Reading logs back (export, replay, hil traces): a [`Log`] reads the summary and metadata
+//! of a file and streams its messages chunk by chunk, so memory does not grow with the log's
+//! length; every failure is a clear error naming the file. ([`load`] reads a whole file, for
+//! `recover`, which repairs what has no summary to seek by.)
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
 
-use mcap::{McapError, Message, MessageStream, Summary, MAGIC};
+use mcap::io::MessageReader;
+use mcap::sans_io::{
+    IndexedReadEvent, IndexedReader, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
+};
+use mcap::{McapError, Message, Summary, MAGIC};
 use msgs::cdr::from_cdr;
 use msgs::channels::{Durability, Qos, Reliability};
 use serde::de::DeserializeOwned;
@@ -31,61 +39,236 @@ pub fn read_error(path: &Path, e: McapError) -> BridgeError {
     bad(path, format!("unreadable MCAP: {e}"))
 }
 
+fn empty(path: &Path) -> BridgeError {
+    bad(path, "empty file, not an MCAP log")
+}
+
+fn no_magic(path: &Path) -> BridgeError {
+    bad(
+        path,
+        "not an MCAP file (it does not start with the MCAP magic)",
+    )
+}
+
+fn truncated(path: &Path) -> BridgeError {
+    bad(
+        path,
+        "truncated MCAP (no summary and footer: was the run killed?); `sheartwin recover` rewrites its completed chunks into a complete file",
+    )
+}
+
 /// The bytes of an MCAP file: refused when empty or when it lacks the MCAP magic.
 pub fn load(path: &Path) -> Result<Vec<u8>, BridgeError> {
     let bytes = std::fs::read(path).map_err(|e| BridgeError::io(path, e))?;
     if bytes.is_empty() {
-        return Err(bad(path, "empty file, not an MCAP log"));
+        return Err(empty(path));
     }
     if !bytes.starts_with(MAGIC) {
-        return Err(bad(
-            path,
-            "not an MCAP file (it does not start with the MCAP magic)",
-        ));
+        return Err(no_magic(path));
     }
     Ok(bytes)
 }
 
-/// The summary of a complete file; a file without one was cut short.
-pub fn summary(path: &Path, bytes: &[u8]) -> Result<Summary, BridgeError> {
-    let truncated = || {
-        bad(
-            path,
-            "truncated MCAP (no summary and footer: was the run killed?); `sheartwin recover` rewrites its completed chunks into a complete file",
-        )
-    };
-    if bytes.len() < 2 * MAGIC.len() || !bytes.ends_with(MAGIC) {
-        return Err(truncated());
-    }
-    match Summary::read(bytes) {
-        Ok(Some(s)) => Ok(s),
-        Ok(None) => Err(truncated()),
-        Err(e) => Err(read_error(path, e)),
-    }
+/// A complete MCAP file opened for reading: its summary in memory, its messages on disk.
+pub struct Log {
+    pub path: PathBuf,
+    pub summary: Summary,
+    file: File,
+    len_bytes: u64,
 }
 
-/// Every message of a complete file, in file order.
-pub fn messages<'a>(path: &Path, bytes: &'a [u8]) -> Result<Vec<Message<'a>>, BridgeError> {
-    summary(path, bytes)?;
-    MessageStream::new(bytes)
-        .map_err(|e| read_error(path, e))?
-        .map(|m| m.map_err(|e| read_error(path, e)))
-        .collect()
-}
-
-/// The metadata record named `name`, if the file has one.
-pub fn metadata(
-    path: &Path,
-    bytes: &[u8],
-    summary: &Summary,
-    name: &str,
-) -> Result<Option<BTreeMap<String, String>>, BridgeError> {
-    match summary.metadata_indexes.iter().find(|i| i.name == name) {
-        Some(index) => {
-            let record = mcap::read::metadata(bytes, index).map_err(|e| read_error(path, e))?;
-            Ok(Some(record.metadata))
+impl Log {
+    /// Opens `path`: refused when empty, without the MCAP magic, or cut short (no summary).
+    pub fn open(path: &Path) -> Result<Log, BridgeError> {
+        let io = |e| BridgeError::io(path, e);
+        let mut file = File::open(path).map_err(io)?;
+        let len_bytes = file.metadata().map_err(io)?.len();
+        if len_bytes == 0 {
+            return Err(empty(path));
         }
-        None => Ok(None),
+        let mut start = Vec::with_capacity(MAGIC.len());
+        (&mut file)
+            .take(MAGIC.len() as u64)
+            .read_to_end(&mut start)
+            .map_err(io)?;
+        if start != MAGIC {
+            return Err(no_magic(path));
+        }
+        if len_bytes < 2 * MAGIC.len() as u64 {
+            return Err(truncated(path));
+        }
+        let mut end = [0u8; 8];
+        file.seek(SeekFrom::End(-(MAGIC.len() as i64)))
+            .map_err(io)?;
+        file.read_exact(&mut end).map_err(io)?;
+        if end[..] != MAGIC[..] {
+            return Err(truncated(path));
+        }
+        let mut reader = SummaryReader::new_with_options(
+            SummaryReaderOptions::default().with_file_size(len_bytes),
+        );
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| read_error(path, e))? {
+                SummaryReadEvent::ReadRequest(n) => {
+                    let read = file.read(reader.insert(n)).map_err(io)?;
+                    reader.notify_read(read);
+                }
+                SummaryReadEvent::SeekRequest(to) => {
+                    reader.notify_seeked(file.seek(to).map_err(io)?);
+                }
+            }
+        }
+        let summary = reader.finish().ok_or_else(|| truncated(path))?;
+        Ok(Log {
+            path: path.to_path_buf(),
+            summary,
+            file,
+            len_bytes,
+        })
+    }
+
+    /// The metadata record named `name`, if the file has one.
+    pub fn metadata(
+        &mut self,
+        name: &str,
+    ) -> Result<Option<BTreeMap<String, String>>, BridgeError> {
+        let Some(index) = self
+            .summary
+            .metadata_indexes
+            .iter()
+            .find(|i| i.name == name)
+        else {
+            return Ok(None);
+        };
+        let bad_index = || read_error(&self.path, McapError::BadIndex);
+        let end = index
+            .offset
+            .checked_add(index.length)
+            .ok_or_else(bad_index)?;
+        if end > self.len_bytes {
+            return Err(bad_index());
+        }
+        let mut record = vec![0; usize::try_from(index.length).map_err(|_| bad_index())?];
+        let io = |e| BridgeError::io(&self.path, e);
+        self.file.seek(SeekFrom::Start(index.offset)).map_err(io)?;
+        self.file.read_exact(&mut record).map_err(io)?;
+        let mut records = mcap::read::LinearReader::sans_magic(&record);
+        match (records.next(), records.next()) {
+            (Some(Ok(mcap::records::Record::Metadata(m))), None) => Ok(Some(m.metadata)),
+            (Some(Err(e)), _) => Err(read_error(&self.path, e)),
+            _ => Err(bad_index()),
+        }
+    }
+
+    /// The opened file again, at its start: every pass reads the file that was checked,
+    /// even if its path has since been replaced. (The handles share one position: use one
+    /// reader at a time.)
+    fn reopen(&self) -> Result<File, BridgeError> {
+        let io = |e| BridgeError::io(&self.path, e);
+        let mut file = self.file.try_clone().map_err(io)?;
+        file.seek(SeekFrom::Start(0)).map_err(io)?;
+        Ok(file)
+    }
+
+    /// Every message, in file order, read a record (a chunk) at a time.
+    pub fn messages(&self) -> Result<Messages, BridgeError> {
+        let file = self.reopen()?;
+        Ok(Messages {
+            path: self.path.clone(),
+            reader: MessageReader::new(BufReader::new(file)),
+        })
+    }
+
+    /// Every message of the file's chunks in log-time order (equal times in file order),
+    /// holding the chunks that overlap in time. Messages outside chunks are not indexed and
+    /// not read.
+    pub fn messages_by_log_time(&self) -> Result<ByLogTime<'_>, BridgeError> {
+        let file = self.reopen()?;
+        Ok(ByLogTime {
+            log: self,
+            file,
+            reader: IndexedReader::new(&self.summary).map_err(|e| read_error(&self.path, e))?,
+            buffer: Vec::new(),
+            done: false,
+        })
+    }
+}
+
+/// The messages of a [`Log`] in file order (see [`Log::messages`]).
+pub struct Messages {
+    path: PathBuf,
+    reader: MessageReader<BufReader<File>>,
+}
+
+impl Iterator for Messages {
+    type Item = Result<Message<'static>, BridgeError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        Some(self.reader.next()?.map_err(|e| read_error(&self.path, e)))
+    }
+}
+
+/// The messages of a [`Log`] in log-time order (see [`Log::messages_by_log_time`]).
+pub struct ByLogTime<'a> {
+    log: &'a Log,
+    file: File,
+    reader: IndexedReader,
+    buffer: Vec<u8>,
+    done: bool,
+}
+
+impl ByLogTime<'_> {
+    fn step(&mut self) -> Result<Option<Message<'static>>, BridgeError> {
+        let path = &self.log.path;
+        let io = |e| BridgeError::io(path, e);
+        while let Some(event) = self.reader.next_event() {
+            match event.map_err(|e| read_error(path, e))? {
+                IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    self.file.seek(SeekFrom::Start(offset)).map_err(io)?;
+                    self.buffer.resize(length, 0);
+                    self.file.read_exact(&mut self.buffer).map_err(io)?;
+                    self.reader
+                        .insert_chunk_record_data(offset, &self.buffer)
+                        .map_err(|e| read_error(path, e))?;
+                }
+                IndexedReadEvent::Message { header, data } => {
+                    let channel = self
+                        .log
+                        .summary
+                        .channels
+                        .get(&header.channel_id)
+                        .ok_or_else(|| {
+                            read_error(
+                                path,
+                                McapError::UnknownChannel(header.sequence, header.channel_id),
+                            )
+                        })?;
+                    return Ok(Some(Message {
+                        channel: channel.clone(),
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: std::borrow::Cow::Owned(data.to_vec()),
+                    }));
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+impl Iterator for ByLogTime<'_> {
+    type Item = Result<Message<'static>, BridgeError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let m = self.step().transpose();
+        if !matches!(m, Some(Ok(_))) {
+            self.done = true;
+        }
+        m
     }
 }
 

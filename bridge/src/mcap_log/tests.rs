@@ -51,7 +51,6 @@ fn log_golden_samples() -> (Vec<twin::DaqSample>, Vec<u8>) {
 fn golden_file_byte_for_byte_and_read_back() {
     let (samples, bytes) = log_golden_samples();
     assert_eq!(samples.len(), 5);
-    let path = Path::new(GOLDEN);
 
     let summary = Summary::read(&bytes).unwrap().expect("a summary section");
     let stats = summary.stats.as_ref().expect("statistics");
@@ -87,7 +86,11 @@ fn golden_file_byte_for_byte_and_read_back() {
         assert_eq!(c.metadata["offered_qos_profiles"], qos_yaml(&row.qos));
         assert!(c.metadata["topic_type_hash"].starts_with("RIHS01_"));
     }
-    let run = read::metadata(path, &bytes, &summary, RUN_METADATA)
+    let copy = scratch("golden").join("small.mcap");
+    std::fs::write(&copy, &bytes).unwrap();
+    let run = read::Log::open(&copy)
+        .unwrap()
+        .metadata(RUN_METADATA)
         .unwrap()
         .unwrap();
     assert_eq!(run["seed"], "3");

@@ -7,12 +7,12 @@
 //! message is then decoded again and published typed, so what a subscriber gets is what the
 //! node published live.
 
-use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use clap::Args;
+use mcap::Message;
 use msgs::cdr::to_cdr;
 use msgs::channels::{ChannelId, Qos, CHANNELS, DEFAULT_NAMESPACE};
 use msgs::types::{Clock, Time};
@@ -96,26 +96,99 @@ struct Track {
     qos: Qos,
 }
 
-struct Outgoing<'a> {
+struct Outgoing {
     log_time_ns: u64,
     track: usize,
-    cdr: Cow<'a, [u8]>,
+    cdr: Vec<u8>,
 }
 
-/// What replay publishes, checked in full before any DDS starts.
-struct Plan<'a> {
+/// What replay publishes, checked in full before any DDS starts; the messages stay in the
+/// file and are read again (a chunk at a time) for each pass.
+struct Plan {
+    log: read::Log,
     tracks: Vec<Track>,
-    /// In `log_time` order (file order among equal times), after `--start` and `--topics`.
-    messages: Vec<Outgoing<'a>>,
+    /// The track of each replayed recorded channel, by channel id.
+    track_of: BTreeMap<u16, usize>,
+    /// The `/clock` track made from log times, when the log's own is not replayed.
+    made_clock: Option<usize>,
+    /// `--topics` (empty: all).
+    topics: Vec<String>,
     /// The log time that wall time 0 of each pass corresponds to: first message + `--start`.
     origin_ns: u64,
+    /// The last replayed message's log time.
+    last_ns: u64,
+    /// The file's messages are already in log-time order: they play in file order, else
+    /// through the chunk indexes in log-time order.
+    in_order: bool,
 }
 
-impl Plan<'_> {
+impl Plan {
     fn span_s(&self) -> f64 {
-        self.messages
-            .last()
-            .map_or(0.0, |m| (m.log_time_ns - self.origin_ns) as f64 / 1e9)
+        (self.last_ns - self.origin_ns) as f64 / 1e9
+    }
+
+    fn selected(&self, m: &Message) -> bool {
+        m.log_time >= self.origin_ns
+            && (self.topics.is_empty() || self.topics.contains(&m.channel.topic))
+    }
+
+    /// The messages to publish, in `log_time` order (file order among equal times), after
+    /// `--start` and `--topics`, with a made-up `/clock` before the first message of each
+    /// log time when the log's own is not replayed.
+    fn outgoing(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<Outgoing, BridgeError>> + '_, BridgeError> {
+        let source: Box<dyn Iterator<Item = Result<Message<'static>, BridgeError>> + '_> =
+            if self.in_order {
+                Box::new(self.log.messages()?)
+            } else {
+                Box::new(self.log.messages_by_log_time()?)
+            };
+        let mut last = None;
+        Ok(source
+            .filter(|m| match m {
+                Ok(m) => self.selected(m),
+                Err(_) => true,
+            })
+            .flat_map(move |m| -> Vec<Result<Outgoing, BridgeError>> {
+                let m = match m {
+                    Ok(m) => m,
+                    Err(e) => return vec![Err(e)],
+                };
+                let mut out = Vec::with_capacity(2);
+                if let Some(track) = self.made_clock {
+                    if last != Some(m.log_time) {
+                        last = Some(m.log_time);
+                        out.push(
+                            to_cdr(&Clock {
+                                clock: Time::from_ns(m.log_time),
+                            })
+                            .map_err(BridgeError::from)
+                            .map(|cdr| Outgoing {
+                                log_time_ns: m.log_time,
+                                track,
+                                cdr,
+                            }),
+                        );
+                    }
+                }
+                // Every selected channel got a track when the plan read the file.
+                out.push(match self.track_of.get(&m.channel.id) {
+                    Some(&track) => Ok(Outgoing {
+                        log_time_ns: m.log_time,
+                        track,
+                        cdr: m.data.into_owned(),
+                    }),
+                    None => Err(read::bad(
+                        &self.log.path,
+                        format!(
+                            "changed while replaying: {} has a channel it had not",
+                            m.channel.topic
+                        ),
+                    )),
+                });
+                out
+            }))
     }
 }
 
@@ -175,18 +248,21 @@ fn clock_track() -> Track {
     }
 }
 
-/// Checks the whole file and the arguments and lays out what to publish.
-fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>, BridgeError> {
+/// Checks the whole file and the arguments and lays out what to publish: two passes over the
+/// messages (the first finds the log's first time and whether it is in log-time order, the
+/// second checks every replayed message), holding no message.
+fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
     seconds("--rate", args.rate, RATE_RANGE.0, RATE_RANGE.1)?;
     seconds("--start", args.start, 0.0, MAX_SECONDS)?;
     seconds("--delay", args.delay, 0.0, MAX_SECONDS)?;
     let mut remaps = parse_remaps(&args.remaps)?;
-    let summary = read::summary(path, bytes)?;
+    let mut log = read::Log::open(path)?;
     let file_err = |reason: String| BridgeError::File {
         path: path.to_path_buf(),
         reason,
     };
-    let mut recorded: Vec<&str> = summary
+    let mut recorded: Vec<&str> = log
+        .summary
         .channels
         .values()
         .map(|c| c.topic.as_str())
@@ -201,18 +277,65 @@ fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>,
             )));
         }
     }
-    let namespace = read::metadata(path, bytes, &summary, RUN_METADATA)?
+    let namespace = log
+        .metadata(RUN_METADATA)?
         .and_then(|m| m.get("namespace").cloned())
         .unwrap_or_else(|| DEFAULT_NAMESPACE.to_string());
-    let all = read::messages(path, bytes)?;
-    let first_ns = all.iter().map(|m| m.log_time).min().unwrap_or(0);
-    let origin_ns = first_ns.saturating_add(crate::mcap_log::sim_log_time_ns(args.start));
-    let mut selected: Vec<_> = all
-        .into_iter()
-        .filter(|m| m.log_time >= origin_ns)
-        .filter(|m| args.topics.is_empty() || args.topics.contains(&m.channel.topic))
-        .collect();
-    if selected.is_empty() {
+    let (mut first_ns, mut previous_ns, mut in_order) = (None::<u64>, 0, true);
+    for m in log.messages()? {
+        let t = m?.log_time;
+        first_ns = Some(first_ns.map_or(t, |f| f.min(t)));
+        in_order &= t >= previous_ns;
+        previous_ns = t;
+    }
+    let origin_ns = first_ns
+        .unwrap_or(0)
+        .saturating_add(crate::mcap_log::sim_log_time_ns(args.start));
+    let mut plan = Plan {
+        log,
+        tracks: Vec::new(),
+        track_of: BTreeMap::new(),
+        made_clock: None,
+        topics: args.topics.clone(),
+        origin_ns,
+        last_ns: origin_ns,
+        in_order,
+    };
+
+    let types = replay_types();
+    // Each replayed channel's track, and where its first message falls in the playing order
+    // (log time, then file position): tracks are laid out in that order.
+    let mut first_of: BTreeMap<u16, (u64, usize, Track)> = BTreeMap::new();
+    let mut selected = 0usize;
+    for (position, m) in plan.log.messages()?.enumerate() {
+        let m = m?;
+        if !plan.selected(&m) {
+            continue;
+        }
+        selected += 1;
+        plan.last_ns = plan.last_ns.max(m.log_time);
+        let c = &m.channel;
+        let first = match first_of.entry(c.id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                let track = new_track(c, &types, &namespace, &mut remaps).map_err(file_err)?;
+                e.insert((m.log_time, position, track))
+            }
+        };
+        if m.log_time < first.0 {
+            (first.0, first.1) = (m.log_time, position);
+        }
+        let ty = first.2.ty;
+        ty.decode(&m.data).map_err(|e| {
+            file_err(format!(
+                "a message on {} at log time {} s does not decode as {}: {e}",
+                c.topic,
+                m.log_time as f64 / 1e9,
+                ty.name
+            ))
+        })?;
+    }
+    if selected == 0 {
         return Err(usage(format!(
             "{}: nothing to replay (after --start {} s{})",
             path.display(),
@@ -224,57 +347,43 @@ fn plan<'a>(path: &Path, bytes: &'a [u8], args: &ReplayArgs) -> Result<Plan<'a>,
             }
         )));
     }
-    // Stable: messages logged at the same time keep their file order.
-    selected.sort_by_key(|m| m.log_time);
-
-    let types = replay_types();
-    let mut tracks: Vec<Track> = Vec::new();
-    let mut track_of: BTreeMap<u16, usize> = BTreeMap::new();
-    let mut messages = Vec::with_capacity(selected.len());
-    for m in selected {
-        let c = &m.channel;
-        let track = match track_of.get(&c.id) {
-            Some(&i) => i,
-            None => {
-                let track = new_track(c, &types, &namespace, &mut remaps).map_err(file_err)?;
-                if let Some(other) = tracks.iter().find(|t| t.topic == track.topic) {
-                    return Err(usage(format!(
-                        "{} and {} would both publish on {}",
-                        other.recorded.as_deref().unwrap_or_default(),
-                        c.topic,
-                        track.topic
-                    )));
-                }
-                tracks.push(track);
-                track_of.insert(c.id, tracks.len() - 1);
-                tracks.len() - 1
-            }
-        };
-        let ty = tracks[track].ty;
-        ty.decode(&m.data).map_err(|e| {
-            file_err(format!(
-                "a message on {} at log time {} s does not decode as {}: {e}",
-                c.topic,
-                m.log_time as f64 / 1e9,
-                ty.name
-            ))
-        })?;
-        messages.push(Outgoing {
-            log_time_ns: m.log_time,
-            track,
-            cdr: m.data,
-        });
+    let mut firsts: Vec<(u64, usize, u16, Track)> = first_of
+        .into_iter()
+        .map(|(id, (t, position, track))| (t, position, id, track))
+        .collect();
+    firsts.sort_by_key(|f| (f.0, f.1));
+    for (_, _, id, track) in firsts {
+        if let Some(other) = plan.tracks.iter().find(|t| t.topic == track.topic) {
+            return Err(usage(format!(
+                "{} and {} would both publish on {}",
+                other.recorded.as_deref().unwrap_or_default(),
+                track.recorded.as_deref().unwrap_or_default(),
+                track.topic
+            )));
+        }
+        plan.tracks.push(track);
+        plan.track_of.insert(id, plan.tracks.len() - 1);
     }
     let clock = clock_track();
-    if !tracks.iter().any(|t| t.topic == clock.topic) {
-        tracks.push(clock);
-        messages = with_clock(messages, tracks.len() - 1)?;
+    if !plan.tracks.iter().any(|t| t.topic == clock.topic) {
+        plan.tracks.push(clock);
+        plan.made_clock = Some(plan.tracks.len() - 1);
     }
-    Ok(Plan {
-        tracks,
-        messages,
-        origin_ns,
-    })
+    // Out of order, the messages play through the chunk indexes, which know no message
+    // outside a chunk.
+    if !plan.in_order {
+        let mut indexed = 0usize;
+        for m in plan.log.messages_by_log_time()? {
+            indexed += usize::from(plan.selected(&m?));
+        }
+        if indexed != selected {
+            return Err(file_err(format!(
+                "its messages are out of log-time order and {} of them are outside chunks, which replay cannot put in order without holding the whole log; `sheartwin recover` rewrites it into chunks",
+                selected - indexed
+            )));
+        }
+    }
+    Ok(plan)
 }
 
 /// The track of a recorded channel: its type (one replay knows), its QoS (the recorded
@@ -345,27 +454,6 @@ const ROS_DEFAULT_QOS: Qos = Qos {
     depth: 10,
 };
 
-/// Inserts a `/clock` message before the first message of each new log time, so that nodes
-/// with `use_sim_time` run on the recorded time.
-fn with_clock(messages: Vec<Outgoing<'_>>, track: usize) -> Result<Vec<Outgoing<'_>>, MsgsError> {
-    let mut out = Vec::with_capacity(messages.len() * 2);
-    let mut last = None;
-    for m in messages {
-        if last != Some(m.log_time_ns) {
-            last = Some(m.log_time_ns);
-            out.push(Outgoing {
-                log_time_ns: m.log_time_ns,
-                track,
-                cdr: Cow::Owned(to_cdr(&Clock {
-                    clock: Time::from_ns(m.log_time_ns),
-                })?),
-            });
-        }
-        out.push(m);
-    }
-    Ok(out)
-}
-
 /// How a replay went.
 #[derive(Debug, Clone)]
 pub struct Played {
@@ -393,7 +481,8 @@ fn play(
     let mut interrupted = None;
     'passes: loop {
         let pass_start = Instant::now();
-        for m in &plan.messages {
+        for m in plan.outgoing()? {
+            let m = m?;
             let offset_s = (m.log_time_ns - plan.origin_ns) as f64 / 1e9 / rate;
             let due = pass_start + Duration::from_secs_f64(offset_s);
             interrupted = stop.sleep_until(due);
@@ -439,8 +528,7 @@ pub struct Replayed {
 /// last pass) or a signal.
 pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
     let stop = crate::stop::install()?;
-    let bytes = read::load(&args.file)?;
-    let plan = plan(&args.file, &bytes, args)?;
+    let plan = plan(&args.file, args)?;
     // The environment after the file: no DDS unless everything above was right.
     let (domain, networks) = ros::environment()?;
     let runtime = ros::runtime()?;

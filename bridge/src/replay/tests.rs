@@ -27,14 +27,19 @@ fn args(line: &[&str]) -> ReplayArgs {
         .args
 }
 
-fn plan_of<'a>(path: &Path, bytes: &'a [u8], line: &[&str]) -> Result<Plan<'a>, BridgeError> {
+fn plan_of(path: &Path, line: &[&str]) -> Result<Plan, BridgeError> {
     let mut full = vec![path.to_str().unwrap()];
     full.extend_from_slice(line);
-    plan(path, bytes, &args(&full))
+    plan(path, &args(&full))
+}
+
+/// What a pass publishes.
+fn messages(plan: &Plan) -> Vec<Outgoing> {
+    plan.outgoing().unwrap().map(Result::unwrap).collect()
 }
 
 fn topics(plan: &Plan) -> Vec<String> {
-    plan.messages
+    messages(plan)
         .iter()
         .map(|m| plan.tracks[m.track].topic.to_string())
         .collect()
@@ -70,10 +75,16 @@ type Spec<'a> = (
 
 /// A log with these channels (our schema texts where we have them), each with a message at
 /// each of `times_ns`.
-fn hand_made(name: &str, channels: &[Spec], times_ns: &[u64]) -> (PathBuf, Vec<u8>) {
+fn hand_made(name: &str, channels: &[Spec], times_ns: &[u64]) -> PathBuf {
+    hand_made_with(name, true, channels, times_ns)
+}
+
+/// As [`hand_made`], its messages in chunks or (`chunked` false) outside any.
+fn hand_made_with(name: &str, chunked: bool, channels: &[Spec], times_ns: &[u64]) -> PathBuf {
     let path = scratch(name);
     let mut w = mcap::WriteOptions::new()
         .profile("ros2")
+        .use_chunks(chunked)
         .create(std::io::BufWriter::new(
             std::fs::File::create(&path).unwrap(),
         ))
@@ -104,8 +115,7 @@ fn hand_made(name: &str, channels: &[Spec], times_ns: &[u64]) -> (PathBuf, Vec<u
     }
     w.finish().unwrap();
     drop(w);
-    let bytes = std::fs::read(&path).unwrap();
-    (path, bytes)
+    path
 }
 
 fn usage_text(r: Result<Plan, BridgeError>) -> String {
@@ -140,15 +150,16 @@ fn every_channel_type_of_the_table_is_replayed() {
 
 #[test]
 fn the_golden_log_in_log_time_order_with_its_own_clock_and_qos() {
-    let bytes = read::load(Path::new(GOLDEN)).unwrap();
-    let p = plan_of(Path::new(GOLDEN), &bytes, &[]).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &[]).unwrap();
+    assert!(p.in_order);
+    let all = messages(&p);
     // 5 samples of 11 DAQ channels and /clock; the recorded /clock, none made up.
-    assert_eq!(p.messages.len(), 60);
+    assert_eq!(all.len(), 60);
     assert_eq!(p.tracks.len(), 12);
     assert!(p.tracks.iter().all(|t| t.recorded.is_some()));
     assert_eq!(p.origin_ns, 1_000_000);
     assert!((p.span_s() - 0.004).abs() < 1e-12);
-    let times: Vec<u64> = p.messages.iter().map(|m| m.log_time_ns).collect();
+    let times: Vec<u64> = all.iter().map(|m| m.log_time_ns).collect();
     assert!(times.windows(2).all(|w| w[0] <= w[1]));
     // Within one sample, the node's order: the DAQ channels, then /clock.
     assert_eq!(topics(&p)[..12].last().unwrap(), "/clock");
@@ -162,8 +173,7 @@ fn the_golden_log_in_log_time_order_with_its_own_clock_and_qos() {
         assert_eq!(t.ty.name, row.type_name);
     }
     // Bytes as recorded: decoding them gives the recorded values.
-    let first_load = p
-        .messages
+    let first_load = all
         .iter()
         .find(|m| p.tracks[m.track].topic.to_string() == LOAD_CELL)
         .unwrap();
@@ -172,34 +182,82 @@ fn the_golden_log_in_log_time_order_with_its_own_clock_and_qos() {
 }
 
 #[test]
+fn a_log_out_of_log_time_order_plays_in_it_through_the_chunk_indexes() {
+    let path = hand_made(
+        "unordered.mcap",
+        &[
+            (LOAD_CELL, WrenchStamped::TYPE_NAME, &[], wrench),
+            ("/clock", Clock::TYPE_NAME, &[], clock),
+        ],
+        &[5, 3, 9, 3],
+    );
+    let p = plan_of(&path, &[]).unwrap();
+    assert!(!p.in_order);
+    let played: Vec<(u64, String)> = messages(&p)
+        .iter()
+        .map(|m| (m.log_time_ns, p.tracks[m.track].topic.to_string()))
+        .collect();
+    // Equal log times in file order: both messages at 3 ns in turn, each load cell before
+    // its clock.
+    let want: Vec<(u64, String)> = [3, 3, 5, 9]
+        .iter()
+        .flat_map(|t| [(*t, LOAD_CELL.to_string()), (*t, "/clock".to_string())])
+        .collect();
+    assert_eq!(played, want);
+    assert_eq!(p.origin_ns, 3);
+    assert!((p.span_s() - 6e-9).abs() < 1e-18);
+
+    // Without chunks there is no index to sort by: refused, not played out of order.
+    let path = hand_made_with(
+        "unordered_unchunked.mcap",
+        false,
+        &[(LOAD_CELL, WrenchStamped::TYPE_NAME, &[], wrench)],
+        &[5, 3],
+    );
+    let e = file_text(plan_of(&path, &[]));
+    assert!(
+        e.contains("out of log-time order") && e.contains("recover"),
+        "{e}"
+    );
+    // In order, an unchunked log plays in file order.
+    let path = hand_made_with(
+        "ordered_unchunked.mcap",
+        false,
+        &[(LOAD_CELL, WrenchStamped::TYPE_NAME, &[], wrench)],
+        &[3, 5],
+    );
+    let p = plan_of(&path, &[]).unwrap();
+    assert!(p.in_order);
+    assert_eq!(topics(&p), ["/clock", LOAD_CELL, "/clock", LOAD_CELL]);
+}
+
+#[test]
 fn start_skips_from_the_first_message_on() {
-    let bytes = read::load(Path::new(GOLDEN)).unwrap();
-    let p = plan_of(Path::new(GOLDEN), &bytes, &["--start", "0.002"]).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &["--start", "0.002"]).unwrap();
     // First message at 1 ms: 3, 4 and 5 ms are left (a message exactly at the start stays).
     assert_eq!(p.origin_ns, 3_000_000);
-    assert_eq!(p.messages.len(), 36);
-    assert_eq!(p.messages[0].log_time_ns, 3_000_000);
-    let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &["--start", "1"]));
+    let all = messages(&p);
+    assert_eq!(all.len(), 36);
+    assert_eq!(all[0].log_time_ns, 3_000_000);
+    let e = usage_text(plan_of(Path::new(GOLDEN), &["--start", "1"]));
     assert!(e.contains("nothing to replay"), "{e}");
 }
 
 #[test]
 fn topics_filter_and_the_clock_is_made_from_log_times() {
-    let bytes = read::load(Path::new(GOLDEN)).unwrap();
-    let p = plan_of(Path::new(GOLDEN), &bytes, &["--topics", LOAD_CELL]).unwrap();
+    let p = plan_of(Path::new(GOLDEN), &["--topics", LOAD_CELL]).unwrap();
     assert_eq!(p.tracks.len(), 2);
     assert!(p.tracks[1].recorded.is_none());
     assert_eq!(p.tracks[1].qos, channel(ChannelId::Clock).qos);
     // /clock first at each log time, then the load cell.
     let want: Vec<&str> = (0..5).flat_map(|_| ["/clock", LOAD_CELL]).collect();
     assert_eq!(topics(&p), want);
-    for pair in p.messages.chunks(2) {
+    for pair in messages(&p).chunks(2) {
         let c: Clock = from_cdr(&pair[0].cdr).unwrap();
         assert_eq!(c.clock.as_ns() as u64, pair[1].log_time_ns);
     }
     let e = usage_text(plan_of(
         Path::new(GOLDEN),
-        &bytes,
         &["--topics", "/sheartwin/lid/load_cel"],
     ));
     assert!(e.contains("no such topic") && e.contains(LOAD_CELL), "{e}");
@@ -207,10 +265,8 @@ fn topics_filter_and_the_clock_is_made_from_log_times() {
 
 #[test]
 fn remap_renames_and_a_remapped_clock_is_made_up_again() {
-    let bytes = read::load(Path::new(GOLDEN)).unwrap();
     let p = plan_of(
         Path::new(GOLDEN),
-        &bytes,
         &[
             "--remap",
             "/clock:=/recorded_clock",
@@ -223,7 +279,7 @@ fn remap_renames_and_a_remapped_clock_is_made_up_again() {
     assert!(names.contains(&"/cell".to_string()) && !names.contains(&LOAD_CELL.to_string()));
     assert!(names.contains(&"/recorded_clock".to_string()));
     assert_eq!(names.last().unwrap(), "/clock");
-    assert_eq!(p.messages.len(), 65);
+    assert_eq!(messages(&p).len(), 65);
     for bad in [
         "nope",
         ":=/x",
@@ -232,12 +288,11 @@ fn remap_renames_and_a_remapped_clock_is_made_up_again() {
         "/clock:=/bad name",
         "/not_there:=/x",
     ] {
-        let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &["--remap", bad]));
+        let e = usage_text(plan_of(Path::new(GOLDEN), &["--remap", bad]));
         assert!(e.contains("--remap") || e.contains("no such topic"), "{e}");
     }
     let e = usage_text(plan_of(
         Path::new(GOLDEN),
-        &bytes,
         &["--remap", &format!("{LOAD_CELL}:=/clock")],
     ));
     assert!(e.contains("would both publish on /clock"), "{e}");
@@ -245,7 +300,6 @@ fn remap_renames_and_a_remapped_clock_is_made_up_again() {
 
 #[test]
 fn bad_rate_start_and_delay_are_refused() {
-    let bytes = read::load(Path::new(GOLDEN)).unwrap();
     for arg in [
         "--rate=0",
         "--rate=-1",
@@ -254,14 +308,14 @@ fn bad_rate_start_and_delay_are_refused() {
         "--start=-0.1",
         "--delay=-1",
     ] {
-        let e = usage_text(plan_of(Path::new(GOLDEN), &bytes, &[arg]));
+        let e = usage_text(plan_of(Path::new(GOLDEN), &[arg]));
         assert!(e.contains(arg.split('=').next().unwrap()), "{e}");
     }
 }
 
 #[test]
 fn an_unknown_type_is_named_with_its_topic_unless_left_out() {
-    let (path, bytes) = hand_made(
+    let path = hand_made(
         "string.mcap",
         &[
             ("/note", "std_msgs/msg/String", &[], clock),
@@ -269,12 +323,12 @@ fn an_unknown_type_is_named_with_its_topic_unless_left_out() {
         ],
         &[1, 2],
     );
-    let e = file_text(plan_of(&path, &bytes, &[]));
+    let e = file_text(plan_of(&path, &[]));
     assert!(
         e.contains("/note") && e.contains("std_msgs/msg/String") && e.contains("--topics"),
         "{e}"
     );
-    let p = plan_of(&path, &bytes, &["--topics", LOAD_CELL]).unwrap();
+    let p = plan_of(&path, &["--topics", LOAD_CELL]).unwrap();
     assert_eq!(topics(&p), ["/clock", LOAD_CELL, "/clock", LOAD_CELL]);
 }
 
@@ -282,7 +336,7 @@ fn an_unknown_type_is_named_with_its_topic_unless_left_out() {
 fn qos_comes_from_the_recording_then_the_table_then_the_ros_default() {
     let t = WrenchStamped::TYPE_NAME;
     let names = "- history: keep_last\n  depth: 3\n  reliability: best_effort\n  durability: transient_local\n";
-    let (path, bytes) = hand_made(
+    let path = hand_made(
         "qos.mcap",
         &[
             (LOAD_CELL, t, &[("offered_qos_profiles", names)], wrench),
@@ -293,7 +347,7 @@ fn qos_comes_from_the_recording_then_the_table_then_the_ros_default() {
         ],
         &[5],
     );
-    let p = plan_of(&path, &bytes, &[]).unwrap();
+    let p = plan_of(&path, &[]).unwrap();
     let qos: Vec<Qos> = p.tracks.iter().map(|t| t.qos).collect();
     let recorded = Qos {
         reliability: Reliability::BestEffort,
@@ -313,28 +367,28 @@ fn qos_comes_from_the_recording_then_the_table_then_the_ros_default() {
         "offered_qos_profiles",
         "- history: 1\n  reliability: 7\n  durability: 2",
     )];
-    let (path, bytes) = hand_made("bad_qos.mcap", &[(LOAD_CELL, t, bad, wrench)], &[5]);
-    let e = file_text(plan_of(&path, &bytes, &[]));
+    let path = hand_made("bad_qos.mcap", &[(LOAD_CELL, t, bad, wrench)], &[5]);
+    let e = file_text(plan_of(&path, &[]));
     assert!(e.contains(LOAD_CELL) && e.contains("reliability: 7"), "{e}");
 }
 
 #[test]
 fn a_message_that_does_not_decode_and_a_foreign_type_hash_are_file_errors() {
     let hash: &[(&str, &str)] = &[("topic_type_hash", "RIHS01_00")];
-    let (path, bytes) = hand_made(
+    let path = hand_made(
         "hash.mcap",
         &[(LOAD_CELL, WrenchStamped::TYPE_NAME, hash, wrench)],
         &[5],
     );
-    let e = file_text(plan_of(&path, &bytes, &[]));
+    let e = file_text(plan_of(&path, &[]));
     assert!(e.contains("type hash RIHS01_00"), "{e}");
     // A clock's 8 bytes are too short for a load cell's header and wrench.
-    let (path, bytes) = hand_made(
+    let path = hand_made(
         "short.mcap",
         &[(LOAD_CELL, WrenchStamped::TYPE_NAME, &[], clock)],
         &[5],
     );
-    let e = file_text(plan_of(&path, &bytes, &[]));
+    let e = file_text(plan_of(&path, &[]));
     assert!(
         e.contains("does not decode as geometry_msgs/msg/WrenchStamped"),
         "{e}"
@@ -345,14 +399,10 @@ fn a_message_that_does_not_decode_and_a_foreign_type_hash_are_file_errors() {
 fn file_problems_are_the_same_clear_errors_as_export() {
     let empty = scratch("empty.mcap");
     std::fs::write(&empty, b"").unwrap();
-    assert!(read::load(&empty)
-        .unwrap_err()
-        .to_string()
-        .contains("empty file"));
+    assert!(file_text(plan_of(&empty, &[])).contains("empty file"));
     let golden = std::fs::read(GOLDEN).unwrap();
     let half = scratch("half.mcap");
     std::fs::write(&half, &golden[..golden.len() / 2]).unwrap();
-    let bytes = read::load(&half).unwrap();
-    let e = file_text(plan_of(&half, &bytes, &[]));
+    let e = file_text(plan_of(&half, &[]));
     assert!(e.contains("truncated") && e.contains("recover"), "{e}");
 }
