@@ -408,7 +408,7 @@ const WIDE_SOURCES: [(ChannelId, usize); 8] = [
 
 /// What `--wide` keeps while the log streams by: a join on the stamp can only be written
 /// once every channel has been read, so it holds the numbers (not the messages) of each
-/// DAQ stamp, about 90 bytes a sample.
+/// DAQ stamp.
 #[derive(Default)]
 struct WideTable {
     /// The `/clock` stamps, in file order: the table's rows.

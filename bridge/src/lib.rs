@@ -29,6 +29,8 @@ pub mod replay;
 pub mod ros;
 pub mod scene_file;
 pub mod stop;
+#[cfg(test)]
+mod test_support;
 pub mod tiers;
 pub mod wire;
 

@@ -391,6 +391,28 @@ mod tests {
         assert_eq!(channel_of("/other/thing"), None);
     }
 
+    /// `hil --compare-log` reads its log streaming (issue 17 item 8): it holds the compared
+    /// numbers, which grow with the samples, and a few chunks, not the file.
+    #[test]
+    fn a_long_log_is_read_holding_its_numbers_not_the_file() {
+        use crate::test_support::{
+            long_run_log, peak_held_bytes, LONG_LOG_SAMPLES, STREAMING_BOUND_BYTES,
+        };
+        let (path, file_bytes) = long_run_log();
+        let (trace, held) = peak_held_bytes(|| Trace::read(path).unwrap());
+        assert_eq!(
+            trace.series[&Quantity::TroughSpeed].time_s.len(),
+            LONG_LOG_SAMPLES
+        );
+        eprintln!("trace held {held} of {file_bytes}");
+        // Eight quantities, time and value in f64, twice for the vectors' growth.
+        let numbers = 8 * 16 * 2 * LONG_LOG_SAMPLES as u64;
+        assert!(
+            held < STREAMING_BOUND_BYTES + numbers,
+            "Trace::read held {held} bytes reading a {file_bytes}-byte log"
+        );
+    }
+
     #[test]
     fn every_quantity_has_a_key_that_reads_back() {
         for q in Quantity::ALL {

@@ -9,6 +9,7 @@ use msgs::channels::{channel, ChannelId, Durability, Qos, Reliability, CHANNELS}
 use msgs::types::WrenchStamped;
 
 use super::*;
+use crate::test_support::{peak_held_bytes, LONG_LOG_SAMPLES, STREAMING_BOUND_BYTES};
 use crate::wire::{daq_messages, WireGeometry};
 
 /// `SHEARTWIN_REGENERATE_GOLDEN=1 cargo test -p sheartwin golden` rewrites the golden file.
@@ -419,5 +420,36 @@ fn default_names_never_overwrite_a_run_of_the_same_second() {
     );
     std::fs::write(&second, b"").unwrap();
     assert!(default_path_in(&dir, &info).ends_with("20261130T005320Z_paper_3.mcap"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Export streams (issue 17 item 8): a log of many chunks is exported holding a few chunks,
+/// not the file (its bytes alone are several times the bound). `--wide` must join every
+/// channel on the DAQ stamps before its first row: it holds besides the numbers of each
+/// stamp, which grow with the samples (not with the file's bytes).
+#[test]
+fn export_holds_a_few_chunks_not_the_log() {
+    let (path, file_bytes) = crate::test_support::long_run_log();
+    let samples = LONG_LOG_SAMPLES as u64;
+    assert!(*file_bytes > 2 * STREAMING_BOUND_BYTES, "{file_bytes}");
+    let dir = scratch("long-export");
+    let (exported, held) =
+        peak_held_bytes(|| crate::export::export(path, &dir.join("csv"), false).unwrap());
+    // 11 DAQ channels and /clock per sample.
+    assert_eq!(exported.messages, 12 * samples);
+    eprintln!("export held {held} of {file_bytes}");
+    assert!(
+        held < STREAMING_BOUND_BYTES,
+        "export held {held} bytes reading a {file_bytes}-byte log"
+    );
+    let (_, held) =
+        peak_held_bytes(|| crate::export::export(path, &dir.join("wide"), true).unwrap());
+    eprintln!("wide held {held} of {file_bytes}");
+    // A stamp, and its eight numbers with a mask in a map's node: about 100 bytes.
+    let table = 200 * samples;
+    assert!(
+        held < STREAMING_BOUND_BYTES + table,
+        "export --wide held {held} bytes reading a {file_bytes}-byte log of {samples} samples"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

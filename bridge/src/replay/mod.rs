@@ -117,8 +117,8 @@ struct Plan {
     origin_ns: u64,
     /// The last replayed message's log time.
     last_ns: u64,
-    /// The file's messages are already in log-time order: they play in file order, else
-    /// through the chunk indexes in log-time order.
+    /// The replayed messages are in log-time order in the file: they play in file order,
+    /// else through the chunk indexes in log-time order.
     in_order: bool,
 }
 
@@ -248,14 +248,15 @@ fn clock_track() -> Track {
     }
 }
 
-/// Checks the whole file and the arguments and lays out what to publish: two passes over the
-/// messages (the first finds the log's first time and whether it is in log-time order, the
-/// second checks every replayed message), holding no message.
+/// Checks the whole file and the arguments and lays out what to publish, holding no
+/// message: one pass over the messages checks every replayed one (a second first finds the
+/// log's first time when no statistics record states it, and a last one counts the indexed
+/// messages when the log is out of log-time order).
 fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
     seconds("--rate", args.rate, RATE_RANGE.0, RATE_RANGE.1)?;
     seconds("--start", args.start, 0.0, MAX_SECONDS)?;
     seconds("--delay", args.delay, 0.0, MAX_SECONDS)?;
-    let mut remaps = parse_remaps(&args.remaps)?;
+    let remaps = parse_remaps(&args.remaps)?;
     let mut log = read::Log::open(path)?;
     let file_err = |reason: String| BridgeError::File {
         path: path.to_path_buf(),
@@ -281,61 +282,41 @@ fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
         .metadata(RUN_METADATA)?
         .and_then(|m| m.get("namespace").cloned())
         .unwrap_or_else(|| DEFAULT_NAMESPACE.to_string());
-    let (mut first_ns, mut previous_ns, mut in_order) = (None::<u64>, 0, true);
-    for m in log.messages()? {
-        let t = m?.log_time;
-        first_ns = Some(first_ns.map_or(t, |f| f.min(t)));
-        in_order &= t >= previous_ns;
-        previous_ns = t;
-    }
-    let origin_ns = first_ns
-        .unwrap_or(0)
-        .saturating_add(crate::mcap_log::sim_log_time_ns(args.start));
+    let stated_first_ns = log
+        .summary
+        .stats
+        .as_ref()
+        .filter(|s| s.message_count > 0)
+        .map(|s| s.message_start_time);
+    let first_ns = match stated_first_ns {
+        Some(t) => t,
+        None => {
+            let mut first_ns = None::<u64>;
+            for m in log.messages()? {
+                let t = m?.log_time;
+                first_ns = Some(first_ns.map_or(t, |f| f.min(t)));
+            }
+            first_ns.unwrap_or(0)
+        }
+    };
+    let start_ns = crate::mcap_log::sim_log_time_ns(args.start);
     let mut plan = Plan {
         log,
         tracks: Vec::new(),
         track_of: BTreeMap::new(),
         made_clock: None,
         topics: args.topics.clone(),
-        origin_ns,
-        last_ns: origin_ns,
-        in_order,
+        origin_ns: first_ns.saturating_add(start_ns),
+        last_ns: 0,
+        in_order: true,
     };
-
-    let types = replay_types();
-    // Each replayed channel's track, and where its first message falls in the playing order
-    // (log time, then file position): tracks are laid out in that order.
-    let mut first_of: BTreeMap<u16, (u64, usize, Track)> = BTreeMap::new();
-    let mut selected = 0usize;
-    for (position, m) in plan.log.messages()?.enumerate() {
-        let m = m?;
-        if !plan.selected(&m) {
-            continue;
-        }
-        selected += 1;
-        plan.last_ns = plan.last_ns.max(m.log_time);
-        let c = &m.channel;
-        let first = match first_of.entry(c.id) {
-            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => {
-                let track = new_track(c, &types, &namespace, &mut remaps).map_err(file_err)?;
-                e.insert((m.log_time, position, track))
-            }
-        };
-        if m.log_time < first.0 {
-            (first.0, first.1) = (m.log_time, position);
-        }
-        let ty = first.2.ty;
-        ty.decode(&m.data).map_err(|e| {
-            file_err(format!(
-                "a message on {} at log time {} s does not decode as {}: {e}",
-                c.topic,
-                m.log_time as f64 / 1e9,
-                ty.name
-            ))
-        })?;
+    let mut checked = check(&plan, &namespace, remaps.clone())?;
+    // Statistics that misstate the first time cost the pass they saved.
+    if let Some(seen) = checked.first_ns.filter(|t| *t != first_ns) {
+        plan.origin_ns = seen.saturating_add(start_ns);
+        checked = check(&plan, &namespace, remaps)?;
     }
-    if selected == 0 {
+    if checked.selected == 0 {
         return Err(usage(format!(
             "{}: nothing to replay (after --start {} s{})",
             path.display(),
@@ -347,7 +328,10 @@ fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
             }
         )));
     }
-    let mut firsts: Vec<(u64, usize, u16, Track)> = first_of
+    plan.in_order = checked.in_order;
+    plan.last_ns = checked.last_ns;
+    let mut firsts: Vec<(u64, usize, u16, Track)> = checked
+        .first_of
         .into_iter()
         .map(|(id, (t, position, track))| (t, position, id, track))
         .collect();
@@ -376,14 +360,82 @@ fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
         for m in plan.log.messages_by_log_time()? {
             indexed += usize::from(plan.selected(&m?));
         }
-        if indexed != selected {
+        if indexed != checked.selected {
             return Err(file_err(format!(
                 "its messages are out of log-time order and {} of them are outside chunks, which replay cannot put in order without holding the whole log; `sheartwin recover` rewrites it into chunks",
-                selected - indexed
+                checked.selected - indexed
             )));
         }
     }
     Ok(plan)
+}
+
+/// What a pass over the messages found (see [`check`]).
+struct Checked {
+    /// The first log time of all messages; `None` without any.
+    first_ns: Option<u64>,
+    /// Whether the replayed messages are in log-time order in the file.
+    in_order: bool,
+    /// How many messages replay publishes, and the last one's log time.
+    selected: usize,
+    last_ns: u64,
+    /// Each replayed channel's track, and where its first message falls in the playing
+    /// order (log time, then file position): tracks are laid out in that order.
+    first_of: BTreeMap<u16, (u64, usize, Track)>,
+}
+
+/// One pass over the messages of `plan`'s log: every one it selects decodes as its
+/// channel's type, which replay knows.
+fn check(
+    plan: &Plan,
+    namespace: &str,
+    mut remaps: BTreeMap<String, String>,
+) -> Result<Checked, BridgeError> {
+    let path = &plan.log.path;
+    let file_err = |reason: String| BridgeError::File {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let types = replay_types();
+    let mut checked = Checked {
+        first_ns: None,
+        in_order: true,
+        selected: 0,
+        last_ns: plan.origin_ns,
+        first_of: BTreeMap::new(),
+    };
+    for (position, m) in plan.log.messages()?.enumerate() {
+        let m = m?;
+        checked.first_ns = Some(checked.first_ns.map_or(m.log_time, |f| f.min(m.log_time)));
+        if !plan.selected(&m) {
+            continue;
+        }
+        // Every selected time is at or after the origin, where `last_ns` begins.
+        checked.in_order &= m.log_time >= checked.last_ns;
+        checked.selected += 1;
+        checked.last_ns = checked.last_ns.max(m.log_time);
+        let c = &m.channel;
+        let first = match checked.first_of.entry(c.id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                let track = new_track(c, &types, namespace, &mut remaps).map_err(file_err)?;
+                e.insert((m.log_time, position, track))
+            }
+        };
+        if m.log_time < first.0 {
+            (first.0, first.1) = (m.log_time, position);
+        }
+        let ty = first.2.ty;
+        ty.decode(&m.data).map_err(|e| {
+            file_err(format!(
+                "a message on {} at log time {} s does not decode as {}: {e}",
+                c.topic,
+                m.log_time as f64 / 1e9,
+                ty.name
+            ))
+        })?;
+    }
+    Ok(checked)
 }
 
 /// The track of a recorded channel: its type (one replay knows), its QoS (the recorded

@@ -231,6 +231,44 @@ fn a_log_out_of_log_time_order_plays_in_it_through_the_chunk_indexes() {
     assert_eq!(topics(&p), ["/clock", LOAD_CELL, "/clock", LOAD_CELL]);
 }
 
+/// A statistics record that misstates the first log time does not move the origin: the
+/// messages' own first time is it (the pass the statistics would have saved is made again).
+#[test]
+fn misstated_statistics_do_not_move_the_origin() {
+    for stated_ns in [1u64, 5] {
+        let path = hand_made(
+            &format!("stated_{stated_ns}.mcap"),
+            &[(LOAD_CELL, WrenchStamped::TYPE_NAME, &[], wrench)],
+            &[3, 5, 9],
+        );
+        let mut bytes = std::fs::read(&path).unwrap();
+        let statistics_at = {
+            let footer = mcap::read::footer(&bytes).unwrap();
+            let offsets = &bytes[footer.summary_offset_start as usize..bytes.len() - 8];
+            mcap::read::LinearReader::sans_magic(offsets)
+                .find_map(|r| match r.unwrap() {
+                    mcap::records::Record::SummaryOffset(o)
+                        if o.group_opcode == mcap::records::op::STATISTICS =>
+                    {
+                        Some(o.group_start as usize)
+                    }
+                    _ => None,
+                })
+                .unwrap()
+        };
+        // Opcode and length; the message count; schema, channel, attachment, metadata and
+        // chunk counts; then the first log time.
+        let at = statistics_at + 1 + 8 + 8 + 2 + 4 * 4;
+        bytes[at..at + 8].copy_from_slice(&stated_ns.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let stats = mcap::Summary::read(&bytes).unwrap().unwrap().stats.unwrap();
+        assert_eq!(stats.message_start_time, stated_ns);
+        let p = plan_of(&path, &[]).unwrap();
+        assert_eq!(p.origin_ns, 3);
+        assert_eq!(topics(&p), ["/clock", LOAD_CELL].repeat(3));
+    }
+}
+
 #[test]
 fn start_skips_from_the_first_message_on() {
     let p = plan_of(Path::new(GOLDEN), &["--start", "0.002"]).unwrap();
@@ -405,4 +443,24 @@ fn file_problems_are_the_same_clear_errors_as_export() {
     std::fs::write(&half, &golden[..golden.len() / 2]).unwrap();
     let e = file_text(plan_of(&half, &[]));
     assert!(e.contains("truncated") && e.contains("recover"), "{e}");
+}
+
+/// Replay streams (issue 17 item 8): planning a log of many chunks and playing one pass of it
+/// hold a few chunks, not the file.
+#[test]
+fn planning_and_a_pass_hold_a_few_chunks_not_the_log() {
+    use crate::test_support::{
+        long_run_log, peak_held_bytes, LONG_LOG_SAMPLES, STREAMING_BOUND_BYTES,
+    };
+    let (path, file_bytes) = long_run_log();
+    let (played, held) = peak_held_bytes(|| {
+        let p = plan_of(path, &[]).unwrap();
+        p.outgoing().unwrap().map(Result::unwrap).count()
+    });
+    assert_eq!(played, 12 * LONG_LOG_SAMPLES);
+    eprintln!("replay held {held} of {file_bytes}");
+    assert!(
+        held < STREAMING_BOUND_BYTES,
+        "replay held {held} bytes reading a {file_bytes}-byte log"
+    );
 }
