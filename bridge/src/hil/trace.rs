@@ -404,7 +404,6 @@ mod tests {
             trace.series[&Quantity::TroughSpeed].time_s.len(),
             LONG_LOG_SAMPLES
         );
-        eprintln!("trace held {held} of {file_bytes}");
         // Eight quantities, time and value in f64, twice for the vectors' growth.
         let numbers = 8 * 16 * 2 * LONG_LOG_SAMPLES as u64;
         assert!(

@@ -215,11 +215,11 @@ fn multi_chunk_log(dir: &Path, n: usize) -> (Vec<u8>, Vec<mcap::records::ChunkIn
     let path = dir.join("full.mcap");
     let mut log = McapLog::create(&path, &info).unwrap();
     let geometry = WireGeometry::from_scene(&scene);
-    let base = golden_samples()[0].clone();
+    let base = golden_samples()[0];
     for k in 1..=n {
         let s = twin::DaqSample {
             time_s: k as f64 * 1e-3,
-            ..base.clone()
+            ..base
         };
         log.write_daq(&daq_messages(&s, &geometry), 0).unwrap();
     }
@@ -437,14 +437,12 @@ fn export_holds_a_few_chunks_not_the_log() {
         peak_held_bytes(|| crate::export::export(path, &dir.join("csv"), false).unwrap());
     // 11 DAQ channels and /clock per sample.
     assert_eq!(exported.messages, 12 * samples);
-    eprintln!("export held {held} of {file_bytes}");
     assert!(
         held < STREAMING_BOUND_BYTES,
         "export held {held} bytes reading a {file_bytes}-byte log"
     );
     let (_, held) =
         peak_held_bytes(|| crate::export::export(path, &dir.join("wide"), true).unwrap());
-    eprintln!("wide held {held} of {file_bytes}");
     // A stamp, and its eight numbers with a mask in a map's node: about 100 bytes.
     let table = 200 * samples;
     assert!(

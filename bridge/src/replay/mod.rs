@@ -532,8 +532,12 @@ fn play(
     let (mut max_lag, mut lag_sum) = (Duration::ZERO, Duration::ZERO);
     let mut interrupted = None;
     'passes: loop {
+        let mut outgoing = plan.outgoing()?.peekable();
+        // The first message is read before the pass's clock starts: the file is read from
+        // its start, and `--start` may lie far into it.
+        outgoing.peek();
         let pass_start = Instant::now();
-        for m in plan.outgoing()? {
+        for m in outgoing {
             let m = m?;
             let offset_s = (m.log_time_ns - plan.origin_ns) as f64 / 1e9 / rate;
             let due = pass_start + Duration::from_secs_f64(offset_s);

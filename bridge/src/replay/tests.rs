@@ -458,7 +458,6 @@ fn planning_and_a_pass_hold_a_few_chunks_not_the_log() {
         p.outgoing().unwrap().map(Result::unwrap).count()
     });
     assert_eq!(played, 12 * LONG_LOG_SAMPLES);
-    eprintln!("replay held {held} of {file_bytes}");
     assert!(
         held < STREAMING_BOUND_BYTES,
         "replay held {held} bytes reading a {file_bytes}-byte log"
