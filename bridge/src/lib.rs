@@ -30,6 +30,8 @@ pub mod ros;
 pub mod scene_file;
 pub mod stop;
 pub mod study;
+#[cfg(test)]
+mod test_support;
 pub mod tiers;
 pub mod wire;
 

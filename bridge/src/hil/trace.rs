@@ -215,10 +215,9 @@ fn parse_seconds(path: &Path, key: &str, text: &str) -> Result<f64, BridgeError>
 impl Trace {
     /// Reads a trace (an imported trace or a run log); every problem is a clear error.
     pub fn read(path: &Path) -> Result<Trace, BridgeError> {
-        let bytes = read::load(path)?;
-        let summary = read::summary(path, &bytes)?;
-        let run = read::metadata(path, &bytes, &summary, RUN_METADATA)?;
-        let imported = read::metadata(path, &bytes, &summary, TRACE_METADATA)?;
+        let mut log = read::Log::open(path)?;
+        let run = log.metadata(RUN_METADATA)?;
+        let imported = log.metadata(TRACE_METADATA)?;
         let (is_run_log, meta) = match (run, imported) {
             (_, Some(m)) => (false, m),
             (Some(m), None) => (true, m),
@@ -231,7 +230,9 @@ impl Trace {
         };
         let mut series: BTreeMap<Quantity, Series> = BTreeMap::new();
         let mut inputs = Vec::new();
-        for m in read::messages(path, &bytes)? {
+        // Streamed: only the compared numbers and the inputs are kept, not the messages.
+        for m in log.messages()? {
+            let m = m?;
             let topic = m.channel.topic.as_str();
             let Some(id) = channel_of(topic) else {
                 continue;
@@ -388,6 +389,27 @@ mod tests {
         );
         assert_eq!(channel_of("/clock"), Some(ChannelId::Clock));
         assert_eq!(channel_of("/other/thing"), None);
+    }
+
+    /// `hil --compare-log` reads its log streaming (issue 17 item 8): it holds the compared
+    /// numbers, which grow with the samples, and a few chunks, not the file.
+    #[test]
+    fn a_long_log_is_read_holding_its_numbers_not_the_file() {
+        use crate::test_support::{
+            long_run_log, peak_held_bytes, LONG_LOG_SAMPLES, STREAMING_BOUND_BYTES,
+        };
+        let (path, file_bytes) = long_run_log();
+        let (trace, held) = peak_held_bytes(|| Trace::read(path).unwrap());
+        assert_eq!(
+            trace.series[&Quantity::TroughSpeed].time_s.len(),
+            LONG_LOG_SAMPLES
+        );
+        // Eight quantities, time and value in f64, twice for the vectors' growth.
+        let numbers = 8 * 16 * 2 * LONG_LOG_SAMPLES as u64;
+        assert!(
+            held < STREAMING_BOUND_BYTES + numbers,
+            "Trace::read held {held} bytes reading a {file_bytes}-byte log"
+        );
     }
 
     #[test]

@@ -9,6 +9,7 @@ use msgs::channels::{channel, ChannelId, Durability, Qos, Reliability, CHANNELS}
 use msgs::types::WrenchStamped;
 
 use super::*;
+use crate::test_support::{peak_held_bytes, LONG_LOG_SAMPLES, STREAMING_BOUND_BYTES};
 use crate::wire::{daq_messages, WireGeometry};
 
 /// `SHEARTWIN_REGENERATE_GOLDEN=1 cargo test -p sheartwin golden` rewrites the golden file.
@@ -51,7 +52,6 @@ fn log_golden_samples() -> (Vec<twin::DaqSample>, Vec<u8>) {
 fn golden_file_byte_for_byte_and_read_back() {
     let (samples, bytes) = log_golden_samples();
     assert_eq!(samples.len(), 5);
-    let path = Path::new(GOLDEN);
 
     let summary = Summary::read(&bytes).unwrap().expect("a summary section");
     let stats = summary.stats.as_ref().expect("statistics");
@@ -87,7 +87,11 @@ fn golden_file_byte_for_byte_and_read_back() {
         assert_eq!(c.metadata["offered_qos_profiles"], qos_yaml(&row.qos));
         assert!(c.metadata["topic_type_hash"].starts_with("RIHS01_"));
     }
-    let run = read::metadata(path, &bytes, &summary, RUN_METADATA)
+    let copy = scratch("golden").join("small.mcap");
+    std::fs::write(&copy, &bytes).unwrap();
+    let run = read::Log::open(&copy)
+        .unwrap()
+        .metadata(RUN_METADATA)
         .unwrap()
         .unwrap();
     assert_eq!(run["seed"], "3");
@@ -189,7 +193,10 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
         r,
         Recovered {
             messages: 2,
-            cut_short: true
+            cut_short: true,
+            skipped_chunks: 0,
+            rebuilt_channels: false,
+            orphans: 0,
         }
     );
     let bytes = std::fs::read(&out).unwrap();
@@ -198,6 +205,88 @@ fn chunks_close_by_wall_time_and_a_cut_file_recovers() {
     assert_eq!(summary.channels.len(), CHANNELS.len());
     assert_eq!(summary.metadata_indexes.len(), 2);
     assert!(crate::export::export(&out, &dir.join("csv"), false).is_ok());
+}
+
+/// A log of `n` DAQ samples (the first golden sample, restamped every ms) over several
+/// chunks: its bytes, its chunk indexes and its message count.
+fn multi_chunk_log(dir: &Path, n: usize) -> (Vec<u8>, Vec<mcap::records::ChunkIndex>, u64) {
+    let scene = small_scene();
+    let info = RunInfo::new(&scene, "fast", "/sheartwin", true).unwrap();
+    let path = dir.join("full.mcap");
+    let mut log = McapLog::create(&path, &info).unwrap();
+    let geometry = WireGeometry::from_scene(&scene);
+    let base = golden_samples()[0];
+    for k in 1..=n {
+        let s = twin::DaqSample {
+            time_s: k as f64 * 1e-3,
+            ..base
+        };
+        log.write_daq(&daq_messages(&s, &geometry), 0).unwrap();
+    }
+    let total = log.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let chunks = Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+    (bytes, chunks, total)
+}
+
+/// Flips bytes in the middle of chunk `c`'s compressed data.
+fn damaged(bytes: &[u8], c: &mcap::records::ChunkIndex) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    let mid = (c.chunk_start_offset + c.chunk_length / 2) as usize;
+    for x in &mut b[mid..mid + 16] {
+        *x ^= 0xA5;
+    }
+    b
+}
+
+#[test]
+fn recover_keeps_every_intact_chunk_whichever_is_damaged() {
+    let dir = scratch("damaged");
+    let (bytes, chunks, total) = multi_chunk_log(&dir, 1500);
+    // The writer's first chunk holds the schemas and channels; two or more hold messages.
+    assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+    let summary = Summary::read(&bytes).unwrap().unwrap();
+    let in_chunk = |c| summary.stream_chunk(&bytes, c).unwrap().count() as u64;
+    assert_eq!(in_chunk(&chunks[0]), 0);
+    let cut_at = mcap::read::footer(&bytes).unwrap().summary_start as usize;
+    let cases = [
+        // The first chunk: a complete file's summary still names every channel.
+        ("first", damaged(&bytes, &chunks[0]), total, false),
+        // ... and cut before its summary, as a killed run: channels rebuilt from the table.
+        (
+            "first, cut",
+            damaged(&bytes, &chunks[0])[..cut_at].to_vec(),
+            total,
+            true,
+        ),
+        // A chunk of messages: the others kept.
+        (
+            "second",
+            damaged(&bytes, &chunks[1]),
+            total - in_chunk(&chunks[1]),
+            false,
+        ),
+    ];
+    for (what, file, kept, rebuilt) in cases {
+        let input = dir.join("damaged.mcap");
+        std::fs::write(&input, &file).unwrap();
+        let out = dir.join("fixed.mcap");
+        let _ = std::fs::remove_file(&out);
+        let r = recover(&input, &out).unwrap();
+        assert_eq!(
+            (r.messages, r.skipped_chunks, r.rebuilt_channels, r.orphans),
+            (kept, 1, rebuilt, 0),
+            "{what}"
+        );
+        assert!(kept > 0 && kept <= total);
+        let fixed = std::fs::read(&out).unwrap();
+        let summary = Summary::read(&fixed).unwrap().unwrap();
+        assert_eq!(summary.stats.unwrap().message_count, kept, "{what}");
+        assert_eq!(summary.channels.len(), CHANNELS.len(), "{what}");
+        assert_eq!(summary.metadata_indexes.len(), 2, "{what}");
+        let e = crate::export::export(&out, &dir.join("csv"), false).unwrap();
+        assert_eq!(e.messages, kept, "{what}");
+    }
 }
 
 #[test]
@@ -331,5 +420,34 @@ fn default_names_never_overwrite_a_run_of_the_same_second() {
     );
     std::fs::write(&second, b"").unwrap();
     assert!(default_path_in(&dir, &info).ends_with("20261130T005320Z_paper_3.mcap"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Export streams (issue 17 item 8): a log of many chunks is exported holding a few chunks,
+/// not the file (its bytes alone are several times the bound). `--wide` must join every
+/// channel on the DAQ stamps before its first row: it holds besides the numbers of each
+/// stamp, which grow with the samples (not with the file's bytes).
+#[test]
+fn export_holds_a_few_chunks_not_the_log() {
+    let (path, file_bytes) = crate::test_support::long_run_log();
+    let samples = LONG_LOG_SAMPLES as u64;
+    assert!(*file_bytes > 2 * STREAMING_BOUND_BYTES, "{file_bytes}");
+    let dir = scratch("long-export");
+    let (exported, held) =
+        peak_held_bytes(|| crate::export::export(path, &dir.join("csv"), false).unwrap());
+    // 11 DAQ channels and /clock per sample.
+    assert_eq!(exported.messages, 12 * samples);
+    assert!(
+        held < STREAMING_BOUND_BYTES,
+        "export held {held} bytes reading a {file_bytes}-byte log"
+    );
+    let (_, held) =
+        peak_held_bytes(|| crate::export::export(path, &dir.join("wide"), true).unwrap());
+    // A stamp, and its eight numbers with a mask in a map's node: about 100 bytes.
+    let table = 200 * samples;
+    assert!(
+        held < STREAMING_BOUND_BYTES + table,
+        "export --wide held {held} bytes reading a {file_bytes}-byte log of {samples} samples"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
