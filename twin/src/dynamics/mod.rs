@@ -1,8 +1,8 @@
 //! Bodies (beads and lid), body forces, the contact solver and the initial packing.
 
-pub mod contact;
 pub mod forces;
 pub mod packing;
+pub mod solver;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};

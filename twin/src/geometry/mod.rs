@@ -1,8 +1,13 @@
-//! The straightened, periodic section of the annulus, and neighbour search in it.
+//! The straightened, periodic section of the annulus: its walls, neighbour search in it
+//! (the broad phase) and contact detection (the narrow phase).
 
+mod detection;
 mod neighbours;
+mod walls;
 
+pub use detection::{pair_velocity, wall_velocity, DetectInput, PairCandidate, WallCandidate};
 pub use neighbours::{NeighbourList, Slabs};
+pub use walls::{Wall, WallMotion};
 
 use glam::DVec3;
 

@@ -186,22 +186,62 @@ impl NeighbourList {
                         } else {
                             sj
                         };
-                        // And a pair joins neighbouring slabs only (slabs are a cutoff wide).
-                        assert!(
-                            si == sj || sj == (si + 1) % k || si == (sj + 1) % k,
-                            "pair ({i}, {j}) joins slabs {si} and {sj} of {k}"
-                        );
                         self.pairs[owner].push((i as u32, j));
                     }
                     j = next[ju];
                 }
             }
         }
+        // Once per rebuild, in release builds too: the parallel sweeps rely on it.
+        if let Err(breach) = self.check_slab_rule(n) {
+            panic!("slab rule broken: {breach}");
+        }
         self.anchor.clear();
         self.anchor.extend_from_slice(positions);
         // The bed moves on from here by the step the last test measured.
         self.drift_m = self.step_drift_m;
         self.rebuilds += 1;
+    }
+}
+
+impl NeighbourList {
+    /// The slab rule the parallel contact sweeps rest on, checked on bead indices (what
+    /// the solver dereferences): the slab count is 1 or even; the slabs' bead ranges
+    /// cover `0..beads` in order; every pair of slab `s` joins two distinct beads, each in
+    /// the bead range of slab `s` or `s + 1` (cyclically). Then the contacts of two slabs
+    /// of equal parity never share a bead, and neither do a slab's wall contacts (beads
+    /// of the slab itself) with another slab of its parity. Returns the first breach.
+    pub fn check_slab_rule(&self, beads: usize) -> Result<(), String> {
+        let slabs = &self.slabs;
+        let k = slabs.count;
+        if k != 1 && k % 2 != 0 {
+            return Err(format!("{k} slabs: neither 1 nor even"));
+        }
+        let starts = &slabs.bead_start;
+        if starts.len() != k + 1
+            || starts.first() != Some(&0)
+            || starts.last() != Some(&beads)
+            || starts.windows(2).any(|w| w[0] > w[1])
+        {
+            return Err(format!("bead ranges {starts:?} do not cover {beads} beads"));
+        }
+        if self.pairs.len() != k {
+            return Err(format!("{} pair lists for {k} slabs", self.pairs.len()));
+        }
+        for (s, pairs) in self.pairs.iter().enumerate() {
+            let (own, next) = (slabs.beads(s), slabs.beads((s + 1) % k));
+            let owned = |b: u32| own.contains(&(b as usize)) || next.contains(&(b as usize));
+            if let Some(&(i, j)) = pairs
+                .iter()
+                .find(|&&(i, j)| i == j || !owned(i) || !owned(j))
+            {
+                return Err(format!(
+                    "pair ({i}, {j}) of slab {s} is not two beads of slabs {s} and {}",
+                    (s + 1) % k
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -536,6 +576,32 @@ mod tests {
         }
         // Both branches were exercised.
         assert!(kept > 20 && asked > 20, "kept {kept}, rebuilt {asked}");
+    }
+
+    #[test]
+    fn the_slab_rule_holds_after_a_rebuild_and_a_breach_is_caught() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (geometry, start) = bed(&mut rng);
+        let start = sorted(&geometry, &start);
+        let list = listed(&geometry, &start, &vec![DVec3::ZERO; start.len()]);
+        let k = list.slabs.count;
+        assert!(k >= 4, "{k} slabs: too few to test parity");
+        assert_eq!(list.check_slab_rule(start.len()), Ok(()));
+        // A pair joining slabs two apart would be swept by two threads at once.
+        let mut bad = list.clone();
+        let (a, b) = (bad.slabs.beads(0).start, bad.slabs.beads(2).start);
+        bad.pairs[0].push((a as u32, b as u32));
+        assert!(bad.check_slab_rule(start.len()).is_err());
+        // A bead paired with itself would be borrowed twice.
+        let mut bad = list.clone();
+        bad.pairs[1].push((a as u32 + 1, a as u32 + 1));
+        assert!(bad.check_slab_rule(start.len()).is_err());
+        // An odd slab count would put slabs 0 and K - 1 (neighbours) in one parity.
+        let mut bad = list.clone();
+        bad.slabs.count = k - 1;
+        assert!(bad.check_slab_rule(start.len()).is_err());
+        // Bead ranges that do not cover the beads the solver is given.
+        assert!(list.check_slab_rule(start.len() + 1).is_err());
     }
 
     fn random_in_ball(rng: &mut ChaCha8Rng) -> DVec3 {

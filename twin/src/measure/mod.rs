@@ -17,8 +17,9 @@ pub use stats::BlockStats;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::contact::{StepRecord, Wall};
+use crate::dynamics::solver::StepRecord;
 use crate::geometry::CellGeometry;
+use crate::geometry::Wall;
 use crate::scene::Scene;
 
 /// Normal and shear stress on one wall over one sample period: the mean of its blocks and

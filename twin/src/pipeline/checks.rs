@@ -4,7 +4,7 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::contact::{OverlapStats, StepRecord};
+use crate::dynamics::solver::{OverlapStats, StepRecord};
 use crate::dynamics::{Beads, Lid};
 use crate::geometry::CellGeometry;
 use crate::measure::DaqSample;

@@ -4,7 +4,7 @@
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use crate::dynamics::contact::StepRecord;
+use crate::dynamics::solver::StepRecord;
 use crate::dynamics::{Beads, Lid, Material};
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -32,10 +32,10 @@ use std::time::Instant;
 
 use glam::DVec3;
 
-use crate::dynamics::contact::{ContactSolver, DetectInput, SolverSettings, WallMotion};
 use crate::dynamics::forces::{self, BodyForce, Centripetal, Gravity};
+use crate::dynamics::solver::{ContactSolver, SolverSettings, StepRecord};
 use crate::dynamics::{packing, Beads, Lid, LidDynamics, Material};
-use crate::geometry::{CellGeometry, NeighbourList};
+use crate::geometry::{CellGeometry, DetectInput, NeighbourList, WallMotion};
 use crate::measure::{DaqSample, Meter, MeterGeometry, MeterInput};
 use crate::scene::{Boundary, Effect, LidMode, Scene};
 use crate::setpoint::{self, SetpointKind};
@@ -393,18 +393,25 @@ impl Twin {
         clock.lap(&mut self.times.neighbours);
 
         let max_speed_m_s = self.max_bead_speed_m_s();
-        self.solver.detect(&DetectInput {
-            geometry: &self.geometry,
-            neighbours: &self.neighbours,
-            material: &self.material,
-            settings: &self.settings,
-            motion: &self.motion,
-            lid: self.lid.as_ref(),
-            position: &self.beads.position_m,
-            velocity: &self.beads.velocity_m_s,
-            spin: &self.beads.spin_rad_s,
-            max_speed_m_s,
-        });
+        self.solver.detect(
+            &DetectInput {
+                geometry: &self.geometry,
+                neighbours: &self.neighbours,
+                motion: &self.motion,
+                radius_m: self.material.radius_m,
+                step_s: dt,
+                margin_m: self.settings.margin_m,
+                spin_on: self.settings.spin(),
+                lid_height_m: self.lid.map(|l| l.height_m),
+                lid_velocity_m_s: self.lid.map_or(0.0, |l| l.velocity_m_s),
+                position: &self.beads.position_m,
+                velocity: &self.beads.velocity_m_s,
+                spin: &self.beads.spin_rad_s,
+                max_speed_m_s,
+            },
+            &self.settings,
+            self.lid.as_ref(),
+        );
         clock.lap(&mut self.times.detect);
 
         let (sweeps, converged) = self.solver.solve(
@@ -514,7 +521,7 @@ impl Twin {
         lid.velocity_m_s
     }
 
-    fn lid_post_step(&mut self, record: &crate::dynamics::contact::StepRecord, dt: f64) {
+    fn lid_post_step(&mut self, record: &StepRecord, dt: f64) {
         let Some(lid) = self.lid.as_mut() else { return };
         if let LidDynamics::Servo { filter_s, .. } = lid.dynamics {
             let force_n = -record.wall_impulse_n_s[1].y / dt;

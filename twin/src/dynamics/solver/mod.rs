@@ -1,0 +1,440 @@
+//! The contact solver: the paper's collision operators as velocity constraints, solved by
+//! accumulated-impulse Gauss-Seidel sweeps.
+//!
+//! **Scheme.** Each step, every candidate pair (and bead-wall pair) within reach of contact
+//! ([`crate::geometry::DetectInput`]) becomes a constraint on the normal component of the
+//! relative velocity of the contact points, `u_n`, and on the slip `u_t`
+//! ([`constraints`]):
+//!
+//! - an *impact* (approach speed above the bounce threshold, touching within this step)
+//!   must leave with `u_n >= e * approach speed`: the paper's restitution rule;
+//! - any other touching or nearly touching pair must not close more than its gap within the
+//!   step (`u_n >= -gap / dt`; speculative contact, so fast beads never tunnel);
+//! - friction is an impulse against the slip, limited by `mu` times the accumulated normal
+//!   impulse, and never larger than the impulse that brings the slip to zero: exactly the
+//!   paper's "friction until rolling, the time to kill slip clipped to the step". The
+//!   isotropic law limits the slip-vector impulse; the per-axis law each tangential axis.
+//!
+//! With one contact, one sweep gives the paper's binary and wall operators exactly. With
+//! many simultaneous contacts (a dense bed), sweeps repeat until no impulse changes by more
+//! than the tolerance (in velocity), or `solver_iterations` is reached ([`sweeps`]).
+//! Impulses are accumulated and clamped (normal >= 0, friction inside the Coulomb cone), so
+//! a contact that was pushed too hard in an early sweep gives impulse back later. Impacts
+//! are then given back `e` times their compression impulse ([`restitution`]); resting
+//! contacts start from last step's impulses ([`warm`]).
+//!
+//! **Order and parallelism.** Contacts are grouped by slab (see
+//! [`crate::geometry::Slabs`]); even slabs are swept in parallel, then odd slabs, then the
+//! contacts with the inertial lid (one shared body) in sequence ([`bodies`] states the rule
+//! that makes this race-free and where it is checked). The order never depends on the
+//! thread count, so results are bit-identical for any number of threads.
+//!
+//! **Overlap.** Remaining overlaps (from multi-contact sweeps that did not fully converge)
+//! are removed by moving positions only ([`projection`]), so the correction does no work
+//! and the energy ledger stays exact. What the contacts did is summed in [`record`].
+
+mod bodies;
+mod constraints;
+mod projection;
+mod record;
+mod restitution;
+mod sweeps;
+mod warm;
+
+pub use projection::OverlapStats;
+pub use record::StepRecord;
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::geometry::{CellGeometry, DetectInput, NeighbourList};
+use crate::scene::FrictionLaw;
+
+use super::{Lid, Material};
+use bodies::BodyPtr;
+use constraints::{Kernel, SlabContacts, WallContact};
+use warm::Warm;
+
+/// Solver settings for one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverSettings {
+    pub step_s: f64,
+    pub restitution_bead: f64,
+    pub restitution_wall: f64,
+    /// Friction coefficients; `None` means the effect is absent (no friction work at all).
+    pub friction_bead: Option<f64>,
+    pub friction_wall: Option<f64>,
+    pub friction_law: FrictionLaw,
+    /// Approach speed below which a contact rests (the scene's fraction of its speed scale).
+    pub bounce_threshold_m_s: f64,
+    pub iterations: u32,
+    /// Sweeps stop once no contact's relative velocity changed by more than this.
+    pub tolerance_m_s: f64,
+    /// Pairs closer than this (beyond what they close in one step) become contacts.
+    pub margin_m: f64,
+    /// Overlap left uncorrected by the projection.
+    pub slop_m: f64,
+    /// Fraction of last step's impulse a persisting resting contact starts from.
+    pub warm_start: f64,
+}
+
+impl SolverSettings {
+    /// Spin is integrated only when some friction acts.
+    pub fn spin(&self) -> bool {
+        self.friction_bead.is_some() || self.friction_wall.is_some()
+    }
+}
+
+/// Below this many contacts a pass runs in the calling thread (same numbers, less
+/// overhead than waking the pool).
+const PARALLEL_MIN_CONTACTS: usize = 2000;
+
+/// The contact constraints of the current step and their solver.
+#[derive(Debug, Default)]
+pub struct ContactSolver {
+    slabs: Vec<SlabContacts>,
+    lid: Vec<WallContact>,
+    /// Beads the contacts were detected for: the solve and the projection must be given
+    /// exactly these (their indices are dereferenced unchecked).
+    beads: usize,
+    /// Active-set bookkeeping: a contact is revisited only while one of its bodies
+    /// changed in the previous sweep or earlier in this one.
+    stamps: Vec<u64>,
+    lid_stamp: u64,
+    epoch: u64,
+    /// Per bead and wall: warm-start impulses of resting wall contacts.
+    warm_walls: Vec<[Warm; 4]>,
+    warm_walls_written: Vec<(u32, crate::geometry::Wall)>,
+    /// The neighbour-list build the warm-start data belongs to (beads are re-sorted and
+    /// pairs re-listed at a rebuild, which resets it).
+    warm_build: u64,
+}
+
+impl ContactSolver {
+    /// Finds this step's contacts and sets their targets.
+    pub fn detect(&mut self, input: &DetectInput, settings: &SolverSettings, lid: Option<&Lid>) {
+        let neighbours: &NeighbourList = input.neighbours;
+        let slabs = &neighbours.slabs;
+        self.slabs.resize_with(slabs.count, SlabContacts::default);
+        self.beads = input.position.len();
+        if self.warm_build != neighbours.rebuilds || self.warm_walls.len() != self.beads {
+            self.warm_build = neighbours.rebuilds;
+            self.warm_walls.clear();
+            self.warm_walls.resize(self.beads, [Warm::default(); 4]);
+            self.warm_walls_written.clear();
+            for (slab, pairs) in self.slabs.iter_mut().zip(&neighbours.pairs) {
+                slab.warm.clear();
+                slab.warm.resize(pairs.len(), Warm::default());
+                slab.warm_written.clear();
+            }
+        }
+        let inertial_lid = lid.is_some_and(Lid::is_inertial);
+        let parallel = self.parallel();
+        let warm_walls = &self.warm_walls;
+        let one = |(s, out): (usize, &mut SlabContacts)| {
+            out.detect(input, s, settings, inertial_lid, warm_walls)
+        };
+        if parallel {
+            self.slabs.par_iter_mut().enumerate().for_each(one);
+        } else {
+            self.slabs.iter_mut().enumerate().for_each(one);
+        }
+        self.lid.clear();
+        for out in &self.slabs {
+            self.lid.extend_from_slice(&out.lid);
+        }
+    }
+
+    /// Solves the step's contacts in two phases (Poisson's restitution hypothesis):
+    /// compression sweeps bring every impact to rest, then each impact is given back
+    /// `e` times its compression impulse and held at least there while further sweeps
+    /// stop any contact from approaching. For one contact this is exactly the paper's
+    /// operator; for simultaneous contacts it does not create energy, as restitution
+    /// targets on the velocities can. Returns (sweeps, converged).
+    pub fn solve(
+        &mut self,
+        material: &Material,
+        settings: &SolverSettings,
+        velocity: &mut [DVec3],
+        spin: &mut [DVec3],
+        lid: &mut Option<Lid>,
+    ) -> (u32, bool) {
+        let kernel = Kernel::new(material, settings);
+        self.stamps.resize(velocity.len(), 0);
+        let bodies = BodyPtr::for_solve(velocity, spin, &mut self.stamps, self.beads);
+        let spin_on = settings.spin();
+        if settings.warm_start > 0.0 {
+            let parallel = self.parallel();
+            self.by_parity(
+                lid,
+                parallel,
+                |slab| warm::warm_slab(slab, &kernel, bodies, spin_on),
+                |contacts, lid| warm::warm_lid(contacts, &kernel, bodies, lid, spin_on),
+            );
+        }
+        let result = self.solve_phases(&kernel, settings, bodies, lid, spin_on);
+        self.remember();
+        result
+    }
+
+    fn solve_phases(
+        &mut self,
+        kernel: &Kernel,
+        settings: &SolverSettings,
+        bodies: BodyPtr,
+        lid: &mut Option<Lid>,
+        spin_on: bool,
+    ) -> (u32, bool) {
+        let kernel = *kernel;
+        let (compression, ok) = self.sweeps(&kernel, settings, bodies, lid, spin_on, true);
+        let parallel = self.parallel();
+        let epoch = self.epoch;
+        let mut lid_stamp = self.lid_stamp;
+        let rebound = self.by_parity(
+            lid,
+            parallel,
+            |slab| restitution::restitute_slab(slab, &kernel, bodies, epoch),
+            |contacts, lid| {
+                restitution::restitute_lid(contacts, &kernel, bodies, lid, epoch, &mut lid_stamp)
+            },
+        );
+        self.lid_stamp = lid_stamp;
+        if rebound.1 == 0.0 {
+            return (compression, ok);
+        }
+        // Only contacts near a rebound need more sweeps.
+        let (restitution, ok2) = self.sweeps(&kernel, settings, bodies, lid, spin_on, false);
+        (compression + restitution, ok && ok2)
+    }
+
+    /// Runs `per_slab` on the even slabs in parallel, then on the odd slabs, then
+    /// `on_lid` on the inertial lid's contacts; returns the largest (change, impulse).
+    /// Each call returns (largest impulse change, contacts it acted on). Slabs of one
+    /// parity share no bead, so running them in parallel or one after the other gives the
+    /// same numbers; small amounts of work run in the calling thread, where waking the
+    /// pool would cost more than it saves.
+    fn by_parity(
+        &mut self,
+        lid: &mut Option<Lid>,
+        parallel: bool,
+        per_slab: impl Fn(&mut SlabContacts) -> (f64, f64) + Sync,
+        on_lid: impl FnOnce(&mut [WallContact], &mut Lid) -> (f64, f64),
+    ) -> (f64, f64) {
+        bodies::check_parity_rule(self.slabs.len());
+        let join = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1 + b.1);
+        let mut total = (0.0, 0.0);
+        for parity in 0..2usize.min(self.slabs.len()) {
+            let part = if parallel {
+                self.slabs
+                    .par_iter_mut()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == parity)
+                    .map(|(_, slab)| per_slab(slab))
+                    .reduce(|| (0.0, 0.0), join)
+            } else {
+                self.slabs
+                    .iter_mut()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == parity)
+                    .map(|(_, slab)| per_slab(slab))
+                    .fold((0.0, 0.0), join)
+            };
+            total = join(total, part);
+        }
+        if let Some(lid) = lid.as_mut().filter(|l| l.is_inertial()) {
+            total = join(total, on_lid(&mut self.lid, lid));
+        }
+        total
+    }
+
+    /// Sums what the solved contacts did (impulses, work, dissipation), slab by slab in a
+    /// fixed order.
+    pub fn record(
+        &self,
+        material: &Material,
+        velocity: &[DVec3],
+        spin: &[DVec3],
+        lid_velocity_end_m_s: f64,
+    ) -> StepRecord {
+        let radius = material.radius_m;
+        let one = |slab: &SlabContacts| record::record_slab(slab, radius, velocity, spin);
+        let per_slab: Vec<StepRecord> = if self.parallel() {
+            self.slabs.par_iter().map(one).collect()
+        } else {
+            self.slabs.iter().map(one).collect()
+        };
+        let mut total = StepRecord::default();
+        for r in &per_slab {
+            total.add(r);
+        }
+        for c in &self.lid {
+            let w_end = DVec3::new(0.0, lid_velocity_end_m_s, 0.0);
+            record::record_wall(c, w_end, radius, velocity, spin, &mut total);
+        }
+        total
+    }
+
+    /// Removes overlaps beyond the slop by moving positions (after the drift).
+    pub fn project(
+        &self,
+        geometry: &CellGeometry,
+        material: &Material,
+        settings: &SolverSettings,
+        position: &mut [DVec3],
+        lid: &mut Option<Lid>,
+    ) -> OverlapStats {
+        let bodies = BodyPtr::for_projection(position, self.beads);
+        let lid_height = lid.as_ref().map_or(f64::INFINITY, |l| l.height_m);
+        let count = self.slabs.len();
+        bodies::check_parity_rule(count);
+        let parallel = self.parallel();
+        let mut stats = OverlapStats::default();
+        for parity in 0..2usize.min(count) {
+            let one = |slab: &SlabContacts| {
+                projection::project_slab(slab, geometry, material, settings, bodies, lid_height)
+            };
+            let per_slab: Vec<OverlapStats> = if parallel {
+                self.slabs
+                    .par_iter()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == parity)
+                    .map(|(_, slab)| one(slab))
+                    .collect()
+            } else {
+                self.slabs
+                    .iter()
+                    .enumerate()
+                    .filter(|(s, _)| s % 2 == parity)
+                    .map(|(_, slab)| one(slab))
+                    .collect()
+            };
+            for s in &per_slab {
+                stats.add(s);
+            }
+        }
+        if let Some(lid) = lid.as_mut().filter(|l| l.is_inertial()) {
+            stats.add(&projection::project_lid(
+                &self.lid, material, settings, bodies, lid,
+            ));
+        }
+        stats
+    }
+
+    /// Whether a pass over last step's (or this step's) contacts is worth the pool.
+    fn parallel(&self) -> bool {
+        self.contact_count() >= PARALLEL_MIN_CONTACTS
+    }
+
+    pub fn contact_count(&self) -> usize {
+        self.lid.len()
+            + self
+                .slabs
+                .iter()
+                .map(|s| s.pairs.len() + s.walls.len())
+                .sum::<usize>()
+    }
+}
+
+/// Small fixtures for the solver's unit tests.
+#[cfg(test)]
+mod testing {
+    use glam::DVec3;
+
+    use super::bodies::BodyPtr;
+    use super::constraints::{PairContact, WallContact};
+    use super::SolverSettings;
+    use crate::dynamics::Material;
+    use crate::geometry::Wall;
+    use crate::scene::FrictionLaw;
+
+    /// A 1 mm glass bead.
+    pub fn material() -> Material {
+        let radius_m: f64 = 0.5e-3;
+        let mass_kg = 2550.0 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3);
+        Material {
+            radius_m,
+            mass_kg,
+            inertia_kg_m2: 0.4 * mass_kg * radius_m * radius_m,
+        }
+    }
+
+    /// The scene defaults at a 1 m/s speed scale and a 1 us step.
+    pub fn settings() -> SolverSettings {
+        SolverSettings {
+            step_s: 1e-6,
+            restitution_bead: 0.9,
+            restitution_wall: 0.8,
+            friction_bead: Some(0.5),
+            friction_wall: Some(0.5),
+            friction_law: FrictionLaw::Isotropic,
+            bounce_threshold_m_s: 5e-4,
+            iterations: 8,
+            tolerance_m_s: 5e-5,
+            margin_m: 1e-6,
+            slop_m: 1e-7,
+            warm_start: 1.0,
+        }
+    }
+
+    /// Bead state owned by a test, lent to the passes as a [`BodyPtr`].
+    pub struct Bodies {
+        pub velocity: Vec<DVec3>,
+        pub spin: Vec<DVec3>,
+        pub position: Vec<DVec3>,
+        pub stamp: Vec<u64>,
+    }
+
+    impl Bodies {
+        pub fn at_rest(n: usize) -> Bodies {
+            Bodies {
+                velocity: vec![DVec3::ZERO; n],
+                spin: vec![DVec3::ZERO; n],
+                position: vec![DVec3::ZERO; n],
+                stamp: vec![0; n],
+            }
+        }
+
+        pub fn ptr(&mut self) -> BodyPtr {
+            let n = self.velocity.len();
+            let mut p = BodyPtr::for_solve(&mut self.velocity, &mut self.spin, &mut self.stamp, n);
+            p.position = self.position.as_mut_ptr();
+            p
+        }
+    }
+
+    /// A resting pair contact, no impulse yet.
+    pub fn pair(i: u32, j: u32, n: DVec3) -> PairContact {
+        PairContact {
+            i,
+            j,
+            pair: 0,
+            n,
+            distance_m: 1e-3,
+            target_m_s: 0.0,
+            lambda: 0.0,
+            lambda_min: 0.0,
+            friction: DVec3::ZERO,
+            u0: DVec3::ZERO,
+            restitution: 0.9,
+            impact: false,
+            resting: false,
+        }
+    }
+
+    /// A resting contact with a wall at rest, no impulse yet.
+    pub fn wall(bead: u32, wall: Wall) -> WallContact {
+        WallContact {
+            bead,
+            wall,
+            w: DVec3::ZERO,
+            target_m_s: 0.0,
+            lambda: 0.0,
+            lambda_min: 0.0,
+            friction: DVec3::ZERO,
+            u0: DVec3::ZERO,
+            restitution: 0.8,
+            impact: false,
+            resting: false,
+        }
+    }
+}

@@ -1,0 +1,402 @@
+//! Gauss-Seidel sweeps with accumulated, clamped impulses, and the active set that keeps
+//! later sweeps cheap.
+
+use glam::DVec3;
+
+use crate::dynamics::Lid;
+use crate::geometry::pair_velocity;
+use crate::geometry::wall_velocity;
+
+use super::bodies::BodyPtr;
+use super::constraints::{coulomb, pair_tangents, Kernel, SlabContacts, WallContact};
+use super::{ContactSolver, SolverSettings, PARALLEL_MIN_CONTACTS};
+
+/// Which contacts a sweep visits.
+#[derive(Clone, Copy)]
+pub(super) struct Sweep {
+    pub epoch: u64,
+    /// The first sweep of a phase visits every contact.
+    pub all: bool,
+    /// An impulse change above this marks its bodies as changed.
+    pub threshold: f64,
+}
+
+impl Sweep {
+    /// Whether a contact whose bodies last changed in sweep `stamp` is visited: in the
+    /// first sweep of a phase, or if they changed in the last sweep or this one.
+    #[inline(always)]
+    pub fn visits(&self, stamp: u64) -> bool {
+        self.all || stamp + 1 >= self.epoch
+    }
+}
+
+impl ContactSolver {
+    /// Gauss-Seidel sweeps until no impulse changes by more than the tolerance (a
+    /// velocity) times a bead's mass, or out of sweeps.
+    pub(super) fn sweeps(
+        &mut self,
+        kernel: &Kernel,
+        settings: &SolverSettings,
+        bodies: BodyPtr,
+        lid: &mut Option<Lid>,
+        spin_on: bool,
+        visit_all_first: bool,
+    ) -> (u32, bool) {
+        let threshold = settings.tolerance_m_s * kernel.mass_n_wall;
+        let mut visits = self.contact_count() as f64;
+        for sweep in 1..=settings.iterations {
+            self.epoch += 1;
+            let pass = Sweep {
+                epoch: self.epoch,
+                all: sweep == 1 && visit_all_first,
+                threshold,
+            };
+            let mut lid_stamp = self.lid_stamp;
+            let (change, visited) = self.by_parity(
+                lid,
+                visits >= PARALLEL_MIN_CONTACTS as f64,
+                |slab| {
+                    if spin_on {
+                        sweep_slab::<true>(slab, kernel, bodies, pass)
+                    } else {
+                        sweep_slab::<false>(slab, kernel, bodies, pass)
+                    }
+                },
+                |contacts, lid| {
+                    sweep_lid(contacts, kernel, bodies, lid, spin_on, pass, &mut lid_stamp)
+                },
+            );
+            self.lid_stamp = lid_stamp;
+            visits = visited;
+            if change <= threshold {
+                return (sweep, true);
+            }
+        }
+        (settings.iterations, false)
+    }
+}
+
+/// One sweep over a slab's contacts; returns (largest impulse change, contacts visited).
+pub(super) fn sweep_slab<const SPIN: bool>(
+    slab: &mut SlabContacts,
+    k: &Kernel,
+    bodies: BodyPtr,
+    pass: Sweep,
+) -> (f64, f64) {
+    let mut change = 0.0f64;
+    let mut visits = 0.0f64;
+    for c in &mut slab.pairs {
+        // SAFETY: slab rule (`bodies`): i != j, both below the detected bead count, and no
+        // other thread touches this slab's beads during this parity pass.
+        let (si, sj) = unsafe {
+            (
+                &mut *bodies.stamp.add(c.i as usize),
+                &mut *bodies.stamp.add(c.j as usize),
+            )
+        };
+        if !pass.visits((*si).max(*sj)) {
+            continue;
+        }
+        // SAFETY: as above, for velocities and spins.
+        let (vi, vj, wi, wj) = unsafe {
+            (
+                &mut *bodies.velocity.add(c.i as usize),
+                &mut *bodies.velocity.add(c.j as usize),
+                &mut *bodies.spin.add(c.i as usize),
+                &mut *bodies.spin.add(c.j as usize),
+            )
+        };
+        let n = c.n;
+        let u = if SPIN {
+            pair_velocity(*vi, *vj, *wi, *wj, n, k.radius)
+        } else {
+            *vj - *vi
+        };
+        let un = u.dot(n);
+        let new_lambda = (c.lambda + k.mass_n_pair * (c.target_m_s - un)).max(c.lambda_min);
+        let dl = new_lambda - c.lambda;
+        c.lambda = new_lambda;
+        let dp = n * (dl * k.inv_mass);
+        *vj += dp;
+        *vi -= dp;
+        let mut step_change = dl.abs();
+        if SPIN && k.mu_bead > 0.0 {
+            // A normal impulse changes only the normal relative velocity (no spin for a
+            // central force), so the slip is the one measured before it.
+            let slip = u - n * un;
+            let axes = k.per_axis.then(|| pair_tangents(n));
+            let new_f = coulomb(
+                c.friction - slip * k.mass_t_pair,
+                k.mu_bead * c.lambda,
+                axes,
+            );
+            let df = new_f - c.friction;
+            c.friction = new_f;
+            *vj += df * k.inv_mass;
+            *vi -= df * k.inv_mass;
+            let dw = n.cross(df) * (-k.radius_over_inertia);
+            *wi += dw;
+            *wj += dw;
+            step_change = step_change.max(df.abs().max_element());
+        }
+        if step_change > pass.threshold {
+            *si = pass.epoch;
+            *sj = pass.epoch;
+        }
+        change = change.max(step_change);
+        visits += 1.0;
+    }
+    for c in &mut slab.walls {
+        // SAFETY: slab rule (`bodies`): the bead lies in this slab's own range, which no
+        // other thread touches during this parity pass.
+        let stamp = unsafe { &mut *bodies.stamp.add(c.bead as usize) };
+        if !pass.visits(*stamp) {
+            continue;
+        }
+        // SAFETY: as above, for velocity and spin.
+        let (v, w) = unsafe {
+            (
+                &mut *bodies.velocity.add(c.bead as usize),
+                &mut *bodies.spin.add(c.bead as usize),
+            )
+        };
+        let (dc, _) = sweep_wall::<SPIN>(c, k, v, w, c.w, k.mass_n_wall);
+        if dc > pass.threshold {
+            *stamp = pass.epoch;
+        }
+        change = change.max(dc);
+        visits += 1.0;
+    }
+    (change, visits)
+}
+
+/// One Gauss-Seidel update of a bead-wall contact; returns (|impulse change|, lambda) and
+/// the normal impulse change through `c`.
+#[inline(always)]
+pub(super) fn sweep_wall<const SPIN: bool>(
+    c: &mut WallContact,
+    k: &Kernel,
+    v: &mut DVec3,
+    w: &mut DVec3,
+    wall_velocity_m_s: DVec3,
+    mass_n: f64,
+) -> (f64, f64) {
+    let n = c.wall.normal();
+    let u = if SPIN {
+        wall_velocity(wall_velocity_m_s, *v, *w, n, k.radius)
+    } else {
+        wall_velocity_m_s - *v
+    };
+    let un = u.dot(n);
+    let new_lambda = (c.lambda + mass_n * (c.target_m_s - un)).max(c.lambda_min);
+    let dl = new_lambda - c.lambda;
+    c.lambda = new_lambda;
+    *v -= n * (dl * k.inv_mass);
+    let mut change = dl.abs();
+    if SPIN && k.mu_wall > 0.0 {
+        let slip = u - n * un; // unchanged by the normal impulse
+        let axes = k.per_axis.then(|| c.wall.tangents());
+        let new_f = coulomb(
+            c.friction - slip * k.mass_t_wall,
+            k.mu_wall * c.lambda,
+            axes,
+        );
+        let df = new_f - c.friction;
+        c.friction = new_f;
+        *v -= df * k.inv_mass;
+        *w += n.cross(df) * (-k.radius_over_inertia);
+        change = change.max(df.abs().max_element());
+    }
+    (change, c.lambda)
+}
+
+/// One sweep over the inertial lid's contacts, in order (they share the lid), on the
+/// calling thread.
+pub(super) fn sweep_lid(
+    contacts: &mut [WallContact],
+    k: &Kernel,
+    bodies: BodyPtr,
+    lid: &mut Lid,
+    spin_on: bool,
+    pass: Sweep,
+    lid_stamp: &mut u64,
+) -> (f64, f64) {
+    let inv_lid_mass = 1.0 / lid.mass_kg();
+    let mass_n = 1.0 / (k.inv_mass + inv_lid_mass);
+    let mut change = 0.0f64;
+    let mut visits = 0.0f64;
+    for c in contacts {
+        // SAFETY: the lid pass runs alone, after both parity passes have joined, so no
+        // other thread holds any bead; the bead is below the detected count.
+        let stamp = unsafe { &mut *bodies.stamp.add(c.bead as usize) };
+        if !pass.visits((*stamp).max(*lid_stamp)) {
+            continue;
+        }
+        // SAFETY: as above, for velocity and spin.
+        let (v, w) = unsafe {
+            (
+                &mut *bodies.velocity.add(c.bead as usize),
+                &mut *bodies.spin.add(c.bead as usize),
+            )
+        };
+        let before = c.lambda;
+        let lid_v = DVec3::new(0.0, lid.velocity_m_s, 0.0);
+        let (dc, _) = if spin_on {
+            sweep_wall::<true>(c, k, v, w, lid_v, mass_n)
+        } else {
+            sweep_wall::<false>(c, k, v, w, lid_v, mass_n)
+        };
+        // The normal impulse on the lid pushes it up (+y); friction acts along x and z,
+        // where the lid is held by its drive.
+        lid.velocity_m_s += (c.lambda - before) * inv_lid_mass;
+        if dc > pass.threshold {
+            *stamp = pass.epoch;
+            *lid_stamp = pass.epoch;
+        }
+        change = change.max(dc);
+        visits += 1.0;
+    }
+    (change, visits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testing::{material, pair, settings, wall, Bodies};
+    use super::*;
+    use crate::dynamics::LidDynamics;
+    use crate::geometry::Wall;
+
+    fn first_sweep() -> Sweep {
+        Sweep {
+            epoch: 1,
+            all: true,
+            threshold: 0.0,
+        }
+    }
+
+    #[test]
+    fn one_sweep_stops_a_head_on_approach_and_conserves_momentum() {
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        let mut bodies = Bodies::at_rest(2);
+        bodies.velocity[0] = DVec3::new(1.0, 0.2, 0.0);
+        bodies.velocity[1] = DVec3::new(-1.0, 0.0, 0.0);
+        let before = bodies.velocity[0] + bodies.velocity[1];
+        let mut slab = SlabContacts::default();
+        slab.pairs.push(pair(0, 1, DVec3::X));
+        let (change, visits) = sweep_slab::<true>(&mut slab, &k, bodies.ptr(), first_sweep());
+        assert_eq!(visits, 1.0);
+        let c = slab.pairs[0];
+        // The compression impulse: the reduced mass times the approach speed.
+        assert!((c.lambda - 0.5 * m.mass_kg * 2.0).abs() < 1e-15);
+        assert!(change >= c.lambda);
+        let u = pair_velocity(
+            bodies.velocity[0],
+            bodies.velocity[1],
+            bodies.spin[0],
+            bodies.spin[1],
+            DVec3::X,
+            m.radius_m,
+        );
+        assert!(u.x.abs() < 1e-12, "still approaching at {}", u.x);
+        // The slip is killed (mu lambda is ample), and momentum is conserved.
+        assert!(u.length() < 1e-12, "slip left {u}");
+        let after = bodies.velocity[0] + bodies.velocity[1];
+        assert!((after - before).length() < 1e-12);
+        // Both bodies were marked as changed in this sweep.
+        assert_eq!(bodies.stamp, vec![1, 1]);
+    }
+
+    #[test]
+    fn friction_on_a_wall_stops_at_the_coulomb_limit() {
+        let m = material();
+        let mut s = settings();
+        s.friction_wall = Some(0.1);
+        let k = Kernel::new(&m, &s);
+        // A bead landing on the floor at 1 m/s while sliding at 5 m/s: friction at its
+        // limit mu lambda cannot stop the slip.
+        let mut c = wall(0, Wall::Floor);
+        let mut v = DVec3::new(5.0, -1.0, 0.0);
+        let mut w = DVec3::ZERO;
+        let (_, lambda) = sweep_wall::<true>(&mut c, &k, &mut v, &mut w, DVec3::ZERO, m.mass_kg);
+        assert!((lambda - m.mass_kg).abs() < 1e-15);
+        assert!((c.friction.length() - 0.1 * lambda).abs() < 1e-15);
+        assert_eq!(v.y, 0.0);
+        assert!((v.x - (5.0 - 0.1)).abs() < 1e-12);
+        // Slowly sliding instead: friction brings the contact point to rest (rolling).
+        let mut c = wall(0, Wall::Floor);
+        let mut v = DVec3::new(0.05, -1.0, 0.0);
+        let mut w = DVec3::ZERO;
+        sweep_wall::<true>(&mut c, &k, &mut v, &mut w, DVec3::ZERO, m.mass_kg);
+        let slip = wall_velocity(DVec3::ZERO, v, w, Wall::Floor.normal(), m.radius_m);
+        assert!(slip.length() < 1e-12, "slip {slip}");
+        assert!(c.friction.length() < 0.1 * c.lambda);
+    }
+
+    #[test]
+    fn an_impulse_that_would_pull_is_given_back() {
+        // A contact loaded in an earlier sweep whose bead now separates: lambda returns
+        // to zero, not below.
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        let mut c = wall(0, Wall::Floor);
+        c.lambda = 0.1 * m.mass_kg;
+        let mut v = DVec3::new(0.0, 1.0, 0.0);
+        let mut w = DVec3::ZERO;
+        sweep_wall::<false>(&mut c, &k, &mut v, &mut w, DVec3::ZERO, m.mass_kg);
+        assert_eq!(c.lambda, 0.0);
+        assert!((v.y - 0.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_active_set_skips_contacts_whose_bodies_did_not_change() {
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        let mut bodies = Bodies::at_rest(4);
+        bodies.stamp = vec![5, 5, 1, 1];
+        let mut slab = SlabContacts::default();
+        slab.pairs.push(pair(0, 1, DVec3::X));
+        slab.pairs.push(pair(2, 3, DVec3::X));
+        let pass = Sweep {
+            epoch: 6,
+            all: false,
+            threshold: 1.0,
+        };
+        assert!(pass.visits(5) && pass.visits(6) && !pass.visits(4));
+        let (_, visits) = sweep_slab::<false>(&mut slab, &k, bodies.ptr(), pass);
+        assert_eq!(visits, 1.0);
+    }
+
+    #[test]
+    fn the_inertial_lid_takes_the_beads_momentum() {
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        let mut bodies = Bodies::at_rest(1);
+        bodies.velocity[0] = DVec3::new(0.0, 1.0, 0.0);
+        let lid_mass = 3.0 * m.mass_kg;
+        let mut lid = Lid {
+            height_m: 1e-2,
+            velocity_m_s: 0.0,
+            dynamics: LidDynamics::Inertial { mass_kg: lid_mass },
+            filtered_force_n: 0.0,
+            max_height_m: 1e-1,
+        };
+        let mut contacts = vec![wall(0, Wall::Lid)];
+        let mut lid_stamp = 0;
+        let (_, visits) = sweep_lid(
+            &mut contacts,
+            &k,
+            bodies.ptr(),
+            &mut lid,
+            false,
+            first_sweep(),
+            &mut lid_stamp,
+        );
+        assert_eq!(visits, 1.0);
+        // Perfectly inelastic (compression only): both move together, momentum kept.
+        assert!((bodies.velocity[0].y - lid.velocity_m_s).abs() < 1e-12);
+        let momentum = m.mass_kg * bodies.velocity[0].y + lid_mass * lid.velocity_m_s;
+        assert!((momentum - m.mass_kg).abs() < 1e-15 * m.mass_kg.max(1.0));
+        assert_eq!(lid_stamp, 1);
+    }
+}
