@@ -285,6 +285,11 @@ pub trait Engine: Send {
     /// The cost so far.
     fn cost(&self) -> Cost;
 
+    /// The contact solver's convergence so far, for engines with one (the particle tiers).
+    fn convergence(&self) -> Option<crate::pipeline::ConvergenceTotals> {
+        None
+    }
+
     /// Statistics of the run so far.
     fn summary(&self) -> Summary;
 

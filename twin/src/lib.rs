@@ -24,6 +24,8 @@ pub mod surrogate;
 pub use engine::{Checkpoint, Engine, Tier};
 pub use error::{number, TwinError};
 pub use measure::{DaqSample, WallReading};
-pub use pipeline::{RunSummary, StabilityWarning, Twin, TwinState};
+pub use pipeline::{
+    ConvergenceReport, ConvergenceTotals, RunSummary, StabilityWarning, Twin, TwinState,
+};
 pub use scene::Scene;
 pub use setpoint::{Setpoint, SetpointKind, SetpointQueue};

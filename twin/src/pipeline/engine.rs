@@ -93,6 +93,10 @@ impl Engine for Twin {
         pool.install(|| body(self));
     }
 
+    fn convergence(&self) -> Option<super::ConvergenceTotals> {
+        Some(Twin::convergence(self))
+    }
+
     fn warnings(&self) -> Vec<StabilityWarning> {
         Twin::warnings(self)
     }

@@ -14,6 +14,7 @@
 //! 9. `measure`: blocks, samples, profiles, stability checks.
 
 mod checks;
+mod convergence;
 mod engine;
 mod ledger;
 mod state;
@@ -21,6 +22,9 @@ mod summary;
 mod timing;
 
 pub use checks::StabilityWarning;
+pub use convergence::{
+    ConditionReport, ConditionTotals, ConvergenceReport, ConvergenceTotals, RESIDUAL_EVERY,
+};
 pub use ledger::Ledger;
 pub use state::TwinState;
 pub(crate) use summary::unmeasured;
@@ -57,8 +61,11 @@ pub struct Twin {
     ledger: Ledger,
     times: StageTimes,
     checks: checks::Checks,
+    convergence: ConvergenceTotals,
     steps: u64,
     speed_m_s: f64,
+    /// The flow's speed scale at this speed ([`Scene::speed_scale_m_s`]).
+    speed_scale_m_s: f64,
     load_pa: f64,
     wall_time_s: f64,
     pool: Arc<rayon::ThreadPool>,
@@ -258,8 +265,10 @@ impl Twin {
             ledger: Ledger::default(),
             times: StageTimes::default(),
             checks: checks::Checks::new(scene, steps_per_block),
+            convergence: ConvergenceTotals::default(),
             steps,
             speed_m_s: 0.0,
+            speed_scale_m_s: 0.0,
             load_pa: scene.drive.load_pa,
             wall_time_s: 0.0,
             pool: Arc::new(build_pool(0).expect("the default thread pool builds")),
@@ -279,6 +288,7 @@ impl Twin {
         setpoint::check(SetpointKind::Speed, speed_m_s)?;
         self.speed_m_s = speed_m_s;
         let scale_m_s = self.scene.speed_scale_m_s(speed_m_s);
+        self.speed_scale_m_s = scale_m_s;
         self.settings.bounce_threshold_m_s = self.scene.contact.bounce_threshold * scale_m_s;
         self.settings.tolerance_m_s = self.scene.contact.solver_tolerance * scale_m_s;
         let g = &self.geometry;
@@ -426,12 +436,15 @@ impl Twin {
         let lid_velocity_after = self.lid.map_or(0.0, |l| l.velocity_m_s);
         let mut record = self.solver.record(
             &self.material,
+            &self.settings,
             &self.beads.velocity_m_s,
             &self.beads.spin_rad_s,
-            lid_velocity_after,
+            self.lid.as_ref(),
+            self.steps % convergence::RESIDUAL_EVERY == 0,
         );
         record.sweeps = sweeps;
         record.converged = converged;
+        self.convergence.observe(&record, self.speed_scale_m_s);
         self.ledger.add_step(
             &record,
             lid_velocity_before,
@@ -646,6 +659,11 @@ impl Twin {
             beads: self.beads.by_id(),
             lid: self.lid,
         }
+    }
+
+    /// The contact solver's convergence since the twin was built or restored.
+    pub fn convergence(&self) -> ConvergenceTotals {
+        self.convergence
     }
 
     /// Statistics of the whole measured run (after warm-up).

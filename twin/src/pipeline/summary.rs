@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::measure::{BlockStats, ProfileReport};
 use crate::Scene;
 
-use super::{Ledger, StageTimes, Twin};
+use super::{ConvergenceReport, Ledger, StageTimes, Twin};
 
 /// Statistics of one wall's stress.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -33,6 +33,9 @@ pub struct SolverSummary {
     pub unconverged_fraction: f64,
     pub contacts_per_bead: f64,
     pub neighbour_rebuilds: u64,
+    /// The contact conditions after the solve, in units of the flow's speed scale, and the
+    /// share of steps ending at the sweep cap.
+    pub convergence: ConvergenceReport,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -127,6 +130,7 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
             unconverged_fraction: twin.checks.unconverged_fraction(),
             contacts_per_bead: twin.checks.contacts_per_bead(twin.beads.len()),
             neighbour_rebuilds: twin.neighbours.rebuilds,
+            convergence: twin.convergence.report(),
         },
         ledger: twin.ledger(),
         stage_times: twin.times,

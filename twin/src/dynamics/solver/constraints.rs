@@ -188,6 +188,8 @@ pub(super) struct Kernel {
     /// Normal impulse equal to an impact at the bounce threshold (pair, wall).
     pub rebound_pair: f64,
     pub rebound_wall: f64,
+    /// The solver tolerance (a speed), for the residuals of the record.
+    pub tolerance_m_s: f64,
 }
 
 impl Kernel {
@@ -207,6 +209,7 @@ impl Kernel {
             per_axis: s.friction_law == FrictionLaw::PerAxis,
             rebound_pair: 0.5 * m.mass_kg * s.bounce_threshold_m_s,
             rebound_wall: m.mass_kg * s.bounce_threshold_m_s,
+            tolerance_m_s: s.tolerance_m_s,
         }
     }
 }

@@ -42,7 +42,7 @@ mod sweeps;
 mod warm;
 
 pub use projection::OverlapStats;
-pub use record::StepRecord;
+pub use record::{Residual, Residuals, StepRecord};
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -248,16 +248,20 @@ impl ContactSolver {
     }
 
     /// Sums what the solved contacts did (impulses, work, dissipation), slab by slab in a
-    /// fixed order.
+    /// fixed order, and if `residuals` how far their conditions are from holding (a few
+    /// square roots per contact: about three times the rest of this pass, so the caller
+    /// measures them on some steps only); `lid`: as the solve left it.
     pub fn record(
         &self,
         material: &Material,
+        settings: &SolverSettings,
         velocity: &[DVec3],
         spin: &[DVec3],
-        lid_velocity_end_m_s: f64,
+        lid: Option<&Lid>,
+        residuals: bool,
     ) -> StepRecord {
-        let radius = material.radius_m;
-        let one = |slab: &SlabContacts| record::record_slab(slab, radius, velocity, spin);
+        let k = Kernel::new(material, settings);
+        let one = |slab: &SlabContacts| record::record_slab(slab, &k, velocity, spin, residuals);
         let per_slab: Vec<StepRecord> = if self.parallel() {
             self.slabs.par_iter().map(one).collect()
         } else {
@@ -267,9 +271,21 @@ impl ContactSolver {
         for r in &per_slab {
             total.add(r);
         }
+        let w_end = DVec3::new(0.0, lid.map_or(0.0, |l| l.velocity_m_s), 0.0);
+        let mass_n_lid = 1.0 / (k.inv_mass + 1.0 / lid.map_or(f64::INFINITY, Lid::mass_kg));
+        let mut lid_residuals = Residuals::default();
         for c in &self.lid {
-            let w_end = DVec3::new(0.0, lid_velocity_end_m_s, 0.0);
-            record::record_wall(c, w_end, radius, velocity, spin, &mut total);
+            let (v, s, t, r) = (velocity, spin, &mut total, &mut lid_residuals);
+            if residuals {
+                record::record_wall::<true>(c, w_end, &k, mass_n_lid, v, s, t, r);
+            } else {
+                record::record_wall::<false>(c, w_end, &k, mass_n_lid, v, s, t, r);
+            }
+        }
+        if residuals {
+            let mut r = total.residual.unwrap_or_default();
+            r.add(&lid_residuals);
+            total.residual = Some(r);
         }
         total
     }
