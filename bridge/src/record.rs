@@ -86,6 +86,10 @@ pub fn record(
         }
     });
     logged?;
+    if let Some(c) = engine.convergence() {
+        let record = c.report().key_values().into_iter().collect();
+        log.write_metadata(mcap_log::SOLVER_METADATA, record)?;
+    }
     let messages = log.finish()?;
     Ok(Recorded { samples, messages })
 }

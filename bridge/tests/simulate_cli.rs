@@ -112,6 +112,17 @@ fn simulate_writes_the_summary_and_checkpoints_round_trip() {
     }
     assert_eq!(s["steps"], 1000);
     assert_eq!(s["trough_speed_m_s"], 2.8);
+    // The solver's convergence: residuals as fractions of the speed scale, on every 8th step.
+    let c = &s["solver"]["convergence"];
+    assert_eq!(c["steps"], 1000);
+    assert_eq!(c["residual_steps"], 125);
+    assert!((0.0..=1.0).contains(&c["at_sweep_cap_fraction"].as_f64().unwrap()));
+    for condition in ["normal", "cone", "slip"] {
+        for stat in ["max", "mean_max", "rms", "over_tolerance_fraction"] {
+            let v = c[condition][stat].as_f64();
+            assert!(v.is_some_and(|v| v >= 0.0), "solver.convergence.{condition}.{stat}");
+        }
+    }
     assert!(s["normal_stress_pa"]["bottom"]["mean"].as_f64().unwrap() > 0.0);
 
     // The checkpoint continues where it stopped.

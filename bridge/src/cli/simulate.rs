@@ -113,6 +113,19 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             100.0 * summary.overlap.mean_fraction_of_d,
             100.0 * summary.overlap.max_fraction_of_d
         );
+            let c = &summary.solver.convergence;
+            eprintln!(
+                "solver: {:.1} % of steps at the sweep cap, {:.1} sweeps a step; after the solve, of the speed scale (largest per step / RMS): normal {:.1e} / {:.1e}, slip {:.1e} / {:.1e}, cone {:.1e}; contacts that keep the sweeps going: {:.1} % normal, {:.1} % slip",
+                100.0 * c.at_sweep_cap_fraction,
+                c.mean_sweeps,
+                c.normal.mean_max,
+                c.normal.rms,
+                c.slip.mean_max,
+                c.slip.rms,
+                c.cone.mean_max,
+                100.0 * c.normal.over_tolerance_fraction,
+                100.0 * c.slip.over_tolerance_fraction
+            );
         }
         Summary::Model(summary) => {
             let c = &summary.channels;

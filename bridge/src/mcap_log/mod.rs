@@ -45,6 +45,9 @@ pub const MESSAGE_ENCODING: &str = "cdr";
 pub const RUN_METADATA: &str = "sheartwin";
 /// rosbag2's own metadata record (its MCAP plugin reads `ROS_DISTRO` from it).
 pub const ROSBAG2_METADATA: &str = "rosbag2";
+/// Name of the metadata record written at the end of a particle run: how well the contact
+/// solver converged ([`twin::ConvergenceReport::key_values`]).
+pub const SOLVER_METADATA: &str = "sheartwin_solver";
 /// The distribution whose `.msg` texts and type hashes `msgs` carries.
 pub const ROS_DISTRO: &str = "kilted";
 
@@ -472,6 +475,26 @@ impl<W: Write + Seek> McapLog<W> {
             self.write(*id, t, publish_time_ns, message)?;
         }
         Ok(())
+    }
+
+    /// Appends a metadata record, for what is known only as the run ends (the solver's
+    /// convergence, [`SOLVER_METADATA`]).
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), BridgeError> {
+        self.check()?;
+        let record = Metadata {
+            name: name.to_string(),
+            metadata,
+        };
+        // The writer closes the open chunk first.
+        self.chunk_opened = None;
+        match self.writer.write_metadata(&record) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.write_err(e)),
+        }
     }
 
     /// Closes the open chunk if it is older than [`CHUNK_MAX_AGE`]; call it at least once a

@@ -333,3 +333,38 @@ fn default_names_never_overwrite_a_run_of_the_same_second() {
     assert!(default_path_in(&dir, &info).ends_with("20261130T005320Z_paper_3.mcap"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_particle_run_ends_with_the_solvers_convergence_as_a_metadata_record() {
+    let dir = scratch("solver");
+    let path = dir.join("run.mcap");
+    let scene = small_scene();
+    let mut engine =
+        twin::engine::build(&scene, &twin::Tier::Reference, None).expect("the small scene builds");
+    let info = RunInfo::new(&scene, "fast", "/sheartwin", true)
+        .unwrap()
+        .with_engine(engine.as_ref());
+    crate::record::record(engine.as_mut(), &scene, 2e-4, &path, &info).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = Summary::read(&bytes).unwrap().unwrap();
+    let solver = read::metadata(&path, &bytes, &summary, SOLVER_METADATA)
+        .unwrap()
+        .expect("a solver record");
+    let steps: u64 = solver["solver.steps"].parse().unwrap();
+    assert_eq!(steps, engine.convergence().unwrap().steps);
+    let residual_steps: u64 = solver["solver.residual_steps"].parse().unwrap();
+    assert!(residual_steps > 0 && residual_steps < steps);
+    let at_cap: f64 = solver["solver.at_sweep_cap_fraction"].parse().unwrap();
+    assert!((0.0..=1.0).contains(&at_cap));
+    for condition in ["normal", "cone", "slip"] {
+        for stat in ["max", "mean_max", "rms", "over_tolerance_fraction"] {
+            let key = format!("solver.residual.{condition}.{stat}");
+            let v: f64 = solver[&key].parse().unwrap();
+            assert!(v.is_finite() && v >= 0.0, "{key} = {v}");
+        }
+    }
+    // The run's own record is still there, ahead of it.
+    assert!(read::metadata(&path, &bytes, &summary, RUN_METADATA)
+        .unwrap()
+        .is_some());
+}

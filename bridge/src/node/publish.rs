@@ -206,12 +206,18 @@ impl PublishLoop {
                     time_s,
                     wall_s,
                     particle_steps_per_s,
+                    convergence,
                 }) => {
                     for h in samples.try_iter() {
                         publish(h, &mut failures, &mut handoff_log)?;
                     }
                     if let Some(l) = &self.mcap {
-                        locked(l)?.finish()?;
+                        let mut l = locked(l)?;
+                        if let Some(c) = &convergence {
+                            let record = c.key_values().into_iter().collect();
+                            l.write_metadata(mcap_log::SOLVER_METADATA, record)?;
+                        }
+                        l.finish()?;
                     }
                     if let Some(mut w) = handoff_log.take() {
                         w.flush().map_err(|e| BridgeError::io(handoff_path, e))?;
@@ -243,6 +249,11 @@ fn diagnostics(
         value,
     };
     let tier_values = tier.iter().map(|(k, v)| kv(k, v.clone()));
+    let solver_values = s
+        .convergence
+        .iter()
+        .flat_map(|c| c.key_values())
+        .map(|(k, v)| kv(&k, v));
     let warn = !s.warnings.is_empty() || newly_refused || s.behind.is_some();
     let message = if !s.warnings.is_empty() {
         format!("stability warning: {}", s.warnings.join("; "))
@@ -289,6 +300,7 @@ fn diagnostics(
             ]
             .into_iter()
             .chain(tier_values)
+            .chain(solver_values)
             .collect(),
         }],
     }

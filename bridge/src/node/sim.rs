@@ -10,7 +10,10 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use tokio::sync::oneshot;
 use twin::engine::Cost;
-use twin::{DaqSample, Engine, Setpoint, SetpointKind, SetpointQueue, StabilityWarning};
+use twin::{
+    ConvergenceReport, ConvergenceTotals, DaqSample, Engine, Setpoint, SetpointKind,
+    SetpointQueue, StabilityWarning,
+};
 
 use super::Pace;
 
@@ -61,6 +64,8 @@ pub struct Stats {
     /// Pacing to real time and below [`BEHIND`] x real time over the report period: what
     /// to say (the tier, and the tier that would keep up).
     pub behind: Option<String>,
+    /// The contact solver's convergence over the report period, for engines with one.
+    pub convergence: Option<ConvergenceReport>,
 }
 
 /// From the simulation to the ROS side; rare, so never dropped (unbounded channel).
@@ -81,6 +86,9 @@ pub enum Event {
         wall_s: f64,
         /// Over the engine's own stepping time, for engines with particles.
         particle_steps_per_s: Option<f64>,
+        /// The contact solver's convergence since the engine was last built (the start, a
+        /// reset or a tier switch), for engines with one.
+        convergence: Option<ConvergenceReport>,
     },
 }
 
@@ -127,8 +135,8 @@ struct Sim {
     refused: u64,
     last_refusal: Option<String>,
     dropped: u64,
-    /// Report window: wall instant, sim time and cost at its start.
-    window: (Instant, f64, Cost),
+    /// Report window: wall instant, sim time, cost and solver convergence at its start.
+    window: (Instant, f64, Cost, Option<ConvergenceTotals>),
     reported: HashSet<Discriminant<StabilityWarning>>,
     /// Whether the last report period was behind real time (logged when it starts).
     behind: bool,
@@ -145,7 +153,7 @@ pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
     let mut sim = Sim {
         start_time_s: engine.time_s(),
         anchor: (now, engine.time_s()),
-        window: (now, engine.time_s(), engine.cost()),
+        window: (now, engine.time_s(), engine.cost(), engine.convergence()),
         config,
         io,
         queue: SetpointQueue::default(),
@@ -170,6 +178,7 @@ pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
         time_s: engine.time_s(),
         wall_s,
         particle_steps_per_s: cost.particle_steps_per_s(),
+        convergence: engine.convergence().map(|c| c.report()),
     });
 }
 
@@ -343,7 +352,7 @@ impl Sim {
     fn restart_clocks(&mut self, engine: &dyn Engine) {
         let now = Instant::now();
         self.anchor = (now, engine.time_s());
-        self.window = (now, engine.time_s(), engine.cost());
+        self.window = (now, engine.time_s(), engine.cost(), engine.convergence());
     }
 
     fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>, engine: &dyn Engine) {
@@ -387,7 +396,7 @@ impl Sim {
     }
 
     fn report(&mut self, engine: &dyn Engine) {
-        let (since, sim0, cost0) = self.window;
+        let (since, sim0, cost0, convergence0) = self.window;
         let wall_s = since.elapsed().as_secs_f64().max(1e-9);
         let warnings = engine.warnings();
         let kinds: HashSet<_> = warnings.iter().map(std::mem::discriminant).collect();
@@ -398,6 +407,7 @@ impl Sim {
         }
         self.reported = kinds;
         let cost = engine.cost();
+        let convergence = engine.convergence();
         let real_time_factor = (engine.time_s() - sim0) / wall_s;
         let behind =
             (self.config.pace == Pace::Realtime && !self.paused && real_time_factor < BEHIND)
@@ -417,8 +427,13 @@ impl Sim {
             warnings: warnings.iter().map(|w| w.to_string()).collect(),
             paused: self.paused,
             behind,
+            convergence: convergence.map(|c| {
+                convergence0
+                    .map_or(c, |earlier| c.since(&earlier))
+                    .report()
+            }),
         };
-        self.window = (Instant::now(), engine.time_s(), cost);
+        self.window = (Instant::now(), engine.time_s(), cost, convergence);
         let _ = self.io.events.send(Event::Stats(stats));
     }
 }
