@@ -90,6 +90,13 @@ fn twice_the_speed_at_half_the_step_is_the_same_run_twice_as_fast() {
         "the lid carries load"
     );
 
+    // The solver converges the same way: residuals are fractions of the speed scale, the
+    // sweeps stop at the same relative tolerance (and both runs hit the cap on the same
+    // steps), so the convergence figures agree exactly.
+    let (c, d) = (&slow.solver.convergence, &fast.solver.convergence);
+    assert_eq!(c, d, "convergence at 1x and 2x");
+    assert!(c.residual_steps > 0 && c.normal.rms > 0.0, "{c:?}");
+
     // Profiles across the gap: solid fraction the same, velocity twice, temperature 4x.
     let (p, q) = (&slow.profiles, &fast.profiles);
     assert!(worst(&p.solid_fraction, &q.solid_fraction, 1.0) <= round_off);
