@@ -120,7 +120,10 @@ fn simulate_writes_the_summary_and_checkpoints_round_trip() {
     for condition in ["normal", "cone", "slip"] {
         for stat in ["max", "mean_max", "rms", "over_tolerance_fraction"] {
             let v = c[condition][stat].as_f64();
-            assert!(v.is_some_and(|v| v >= 0.0), "solver.convergence.{condition}.{stat}");
+            assert!(
+                v.is_some_and(|v| v >= 0.0),
+                "solver.convergence.{condition}.{stat}"
+            );
         }
     }
     assert!(s["normal_stress_pa"]["bottom"]["mean"].as_f64().unwrap() > 0.0);

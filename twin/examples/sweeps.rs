@@ -35,7 +35,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let base = Scene::from_toml(&std::fs::read_to_string(file)?)?;
     let sets: Vec<Override> = sets.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
     let scene = base.with_overrides(&sets)?;
-    let warmup = format!("measure.warmup_s={:e}", SETTLE_STEPS as f64 * scene.time.step_s);
+    let warmup = format!(
+        "measure.warmup_s={:e}",
+        SETTLE_STEPS as f64 * scene.time.step_s
+    );
     println!(
         "{} steps of {:e} s after {SETTLE_STEPS}; residuals: mean over measured steps of the \
          step's largest (max), RMS over contacts (rms), share of contacts above the tolerance \

@@ -11,8 +11,8 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use tokio::sync::oneshot;
 use twin::engine::Cost;
 use twin::{
-    ConvergenceReport, ConvergenceTotals, DaqSample, Engine, Setpoint, SetpointKind,
-    SetpointQueue, StabilityWarning,
+    ConvergenceReport, ConvergenceTotals, DaqSample, Engine, Setpoint, SetpointKind, SetpointQueue,
+    StabilityWarning,
 };
 
 use super::Pace;
@@ -427,11 +427,8 @@ impl Sim {
             warnings: warnings.iter().map(|w| w.to_string()).collect(),
             paused: self.paused,
             behind,
-            convergence: convergence.map(|c| {
-                convergence0
-                    .map_or(c, |earlier| c.since(&earlier))
-                    .report()
-            }),
+            convergence: convergence
+                .map(|c| convergence0.map_or(c, |earlier| c.since(&earlier)).report()),
         };
         self.window = (Instant::now(), engine.time_s(), cost, convergence);
         let _ = self.io.events.send(Event::Stats(stats));

@@ -214,7 +214,7 @@ impl NeighbourList {
     pub fn check_slab_rule(&self, beads: usize) -> Result<(), String> {
         let slabs = &self.slabs;
         let k = slabs.count;
-        if k != 1 && k % 2 != 0 {
+        if k != 1 && !k.is_multiple_of(2) {
             return Err(format!("{k} slabs: neither 1 nor even"));
         }
         let starts = &slabs.bead_start;

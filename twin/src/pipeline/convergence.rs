@@ -119,9 +119,15 @@ impl ConvergenceTotals {
             residual_steps: self.residual_steps,
             at_sweep_cap_fraction: self.capped_steps as f64 / n,
             mean_sweeps: self.sweeps as f64 / n,
-            normal: self.normal.report(self.residual_steps, self.residual_contacts),
-            cone: self.cone.report(self.residual_steps, self.residual_contacts),
-            slip: self.slip.report(self.residual_steps, self.residual_contacts),
+            normal: self
+                .normal
+                .report(self.residual_steps, self.residual_contacts),
+            cone: self
+                .cone
+                .report(self.residual_steps, self.residual_contacts),
+            slip: self
+                .slip
+                .report(self.residual_steps, self.residual_contacts),
         }
     }
 }
@@ -202,11 +208,13 @@ mod tests {
     use crate::dynamics::solver::Residuals;
 
     fn step(max: f64, sum_sq: f64, contacts: u64, converged: bool) -> StepRecord {
-        let mut residual = Residuals::default();
-        residual.normal = Residual {
-            max_sq_m2_s2: max * max,
-            sum_sq_m2_s2: sum_sq,
-            over_tolerance: 1,
+        let residual = Residuals {
+            normal: Residual {
+                max_sq_m2_s2: max * max,
+                sum_sq_m2_s2: sum_sq,
+                over_tolerance: 1,
+            },
+            ..Default::default()
         };
         StepRecord {
             pair_contacts: contacts,

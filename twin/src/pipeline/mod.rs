@@ -440,7 +440,7 @@ impl Twin {
             &self.beads.velocity_m_s,
             &self.beads.spin_rad_s,
             self.lid.as_ref(),
-            self.steps % convergence::RESIDUAL_EVERY == 0,
+            self.steps.is_multiple_of(convergence::RESIDUAL_EVERY),
         );
         record.sweeps = sweeps;
         record.converged = converged;

@@ -82,7 +82,7 @@ impl BodyPtr {
 #[inline]
 pub(super) fn check_parity_rule(slabs: usize) {
     assert!(
-        slabs <= 1 || slabs % 2 == 0,
+        slabs <= 1 || slabs.is_multiple_of(2),
         "{slabs} slabs: a parity pass would sweep neighbouring slabs at once"
     );
 }

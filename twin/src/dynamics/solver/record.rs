@@ -103,7 +103,14 @@ impl Residuals {
     /// The normal residual of one contact: impulse `lambda >= lambda_min` towards `target`
     /// of the normal speed `un`.
     #[inline(always)]
-    fn normal(&mut self, lambda: f64, lambda_min: f64, target_m_s: f64, un: f64, m: &ContactMasses) {
+    fn normal(
+        &mut self,
+        lambda: f64,
+        lambda_min: f64,
+        target_m_s: f64,
+        un: f64,
+        m: &ContactMasses,
+    ) {
         let next = (lambda + m.mass_n * (target_m_s - un)).max(lambda_min);
         let r = (next - lambda) * m.inv_mass_n;
         self.normal.push_sq(r * r, m.stop_sq_n_m2_s2);
@@ -393,7 +400,11 @@ mod tests {
         c.friction = DVec3::new(0.0, 1e-8, 0.0);
         let v = [DVec3::ZERO, DVec3::new(0.0, 2e-3, 0.0)];
         let r = record(&c, &v);
-        assert!((r.slip.max_m_s() - 2e-3).abs() < 1e-12, "{}", r.slip.max_m_s());
+        assert!(
+            (r.slip.max_m_s() - 2e-3).abs() < 1e-12,
+            "{}",
+            r.slip.max_m_s()
+        );
         assert_eq!(r.cone.max_m_s(), 0.0);
         // Sliding at the cone against the friction: no residual; the friction outside the
         // cone: its excess as a speed.
@@ -412,6 +423,13 @@ mod tests {
         let k = super::super::Kernel::new(&m, &per_axis);
         let mut slab = SlabContacts::default();
         slab.pairs.push(c);
-        assert_eq!(record_slab(&slab, &k, &v, &spin, true).residual.unwrap().cone.max_m_s(), 0.0);
+        assert_eq!(
+            record_slab(&slab, &k, &v, &spin, true)
+                .residual
+                .unwrap()
+                .cone
+                .max_m_s(),
+            0.0
+        );
     }
 }
