@@ -14,6 +14,7 @@
 //! 9. `measure`: blocks, samples, profiles, stability checks.
 
 mod checks;
+mod convergence;
 mod engine;
 mod ledger;
 mod state;
@@ -21,6 +22,9 @@ mod summary;
 mod timing;
 
 pub use checks::StabilityWarning;
+pub use convergence::{
+    ConditionReport, ConditionTotals, ConvergenceReport, ConvergenceTotals, RESIDUAL_EVERY,
+};
 pub use ledger::Ledger;
 pub use state::TwinState;
 pub(crate) use summary::unmeasured;
@@ -32,10 +36,10 @@ use std::time::Instant;
 
 use glam::DVec3;
 
-use crate::dynamics::contact::{ContactSolver, DetectInput, SolverSettings, WallMotion};
 use crate::dynamics::forces::{self, BodyForce, Centripetal, Gravity};
+use crate::dynamics::solver::{ContactSolver, SolverSettings, StepRecord};
 use crate::dynamics::{packing, Beads, Lid, LidDynamics, Material};
-use crate::geometry::{CellGeometry, NeighbourList};
+use crate::geometry::{CellGeometry, DetectInput, NeighbourList, WallMotion};
 use crate::measure::{DaqSample, Meter, MeterGeometry, MeterInput};
 use crate::scene::{Boundary, Effect, LidMode, Scene};
 use crate::setpoint::{self, SetpointKind};
@@ -57,8 +61,11 @@ pub struct Twin {
     ledger: Ledger,
     times: StageTimes,
     checks: checks::Checks,
+    convergence: ConvergenceTotals,
     steps: u64,
     speed_m_s: f64,
+    /// The flow's speed scale at this speed ([`Scene::speed_scale_m_s`]).
+    speed_scale_m_s: f64,
     load_pa: f64,
     wall_time_s: f64,
     pool: Arc<rayon::ThreadPool>,
@@ -258,8 +265,10 @@ impl Twin {
             ledger: Ledger::default(),
             times: StageTimes::default(),
             checks: checks::Checks::new(scene, steps_per_block),
+            convergence: ConvergenceTotals::default(),
             steps,
             speed_m_s: 0.0,
+            speed_scale_m_s: 0.0,
             load_pa: scene.drive.load_pa,
             wall_time_s: 0.0,
             pool: Arc::new(build_pool(0).expect("the default thread pool builds")),
@@ -279,6 +288,7 @@ impl Twin {
         setpoint::check(SetpointKind::Speed, speed_m_s)?;
         self.speed_m_s = speed_m_s;
         let scale_m_s = self.scene.speed_scale_m_s(speed_m_s);
+        self.speed_scale_m_s = scale_m_s;
         self.settings.bounce_threshold_m_s = self.scene.contact.bounce_threshold * scale_m_s;
         self.settings.tolerance_m_s = self.scene.contact.solver_tolerance * scale_m_s;
         let g = &self.geometry;
@@ -393,18 +403,25 @@ impl Twin {
         clock.lap(&mut self.times.neighbours);
 
         let max_speed_m_s = self.max_bead_speed_m_s();
-        self.solver.detect(&DetectInput {
-            geometry: &self.geometry,
-            neighbours: &self.neighbours,
-            material: &self.material,
-            settings: &self.settings,
-            motion: &self.motion,
-            lid: self.lid.as_ref(),
-            position: &self.beads.position_m,
-            velocity: &self.beads.velocity_m_s,
-            spin: &self.beads.spin_rad_s,
-            max_speed_m_s,
-        });
+        self.solver.detect(
+            &DetectInput {
+                geometry: &self.geometry,
+                neighbours: &self.neighbours,
+                motion: &self.motion,
+                radius_m: self.material.radius_m,
+                step_s: dt,
+                margin_m: self.settings.margin_m,
+                spin_on: self.settings.spin(),
+                lid_height_m: self.lid.map(|l| l.height_m),
+                lid_velocity_m_s: self.lid.map_or(0.0, |l| l.velocity_m_s),
+                position: &self.beads.position_m,
+                velocity: &self.beads.velocity_m_s,
+                spin: &self.beads.spin_rad_s,
+                max_speed_m_s,
+            },
+            &self.settings,
+            self.lid.as_ref(),
+        );
         clock.lap(&mut self.times.detect);
 
         let (sweeps, converged) = self.solver.solve(
@@ -419,12 +436,15 @@ impl Twin {
         let lid_velocity_after = self.lid.map_or(0.0, |l| l.velocity_m_s);
         let mut record = self.solver.record(
             &self.material,
+            &self.settings,
             &self.beads.velocity_m_s,
             &self.beads.spin_rad_s,
-            lid_velocity_after,
+            self.lid.as_ref(),
+            self.steps.is_multiple_of(convergence::RESIDUAL_EVERY),
         );
         record.sweeps = sweeps;
         record.converged = converged;
+        self.convergence.observe(&record, self.speed_scale_m_s);
         self.ledger.add_step(
             &record,
             lid_velocity_before,
@@ -514,7 +534,7 @@ impl Twin {
         lid.velocity_m_s
     }
 
-    fn lid_post_step(&mut self, record: &crate::dynamics::contact::StepRecord, dt: f64) {
+    fn lid_post_step(&mut self, record: &StepRecord, dt: f64) {
         let Some(lid) = self.lid.as_mut() else { return };
         if let LidDynamics::Servo { filter_s, .. } = lid.dynamics {
             let force_n = -record.wall_impulse_n_s[1].y / dt;
@@ -639,6 +659,11 @@ impl Twin {
             beads: self.beads.by_id(),
             lid: self.lid,
         }
+    }
+
+    /// The contact solver's convergence since the twin was built or restored.
+    pub fn convergence(&self) -> ConvergenceTotals {
+        self.convergence
     }
 
     /// Statistics of the whole measured run (after warm-up).
