@@ -462,10 +462,11 @@ fn a_particle_run_ends_with_the_solvers_convergence_as_a_metadata_record() {
     let info = RunInfo::new(&scene, "fast", "/sheartwin", true)
         .unwrap()
         .with_engine(engine.as_ref());
-    crate::record::record(engine.as_mut(), &scene, 2e-4, &path, &info).unwrap();
-    let bytes = std::fs::read(&path).unwrap();
-    let summary = Summary::read(&bytes).unwrap().unwrap();
-    let solver = read::metadata(&path, &bytes, &summary, SOLVER_METADATA)
+    let stop = crate::stop::install().unwrap();
+    crate::record::record(engine.as_mut(), &scene, 2e-4, &path, &info, stop).unwrap();
+    let mut log = read::Log::open(&path).unwrap();
+    let solver = log
+        .metadata(SOLVER_METADATA)
         .unwrap()
         .expect("a solver record");
     let steps: u64 = solver["solver.steps"].parse().unwrap();
@@ -482,7 +483,5 @@ fn a_particle_run_ends_with_the_solvers_convergence_as_a_metadata_record() {
         }
     }
     // The run's own record is still there, ahead of it.
-    assert!(read::metadata(&path, &bytes, &summary, RUN_METADATA)
-        .unwrap()
-        .is_some());
+    assert!(log.metadata(RUN_METADATA).unwrap().is_some());
 }

@@ -382,7 +382,8 @@ fn unjudged(references: &[ReferenceAt], point: Option<&str>, band: f64) -> Vec<S
         .iter()
         .filter(|r| point.is_none_or(|p| r.point == p))
         .flat_map(|r| r.channels.iter())
-        .filter(|(_, c)| !(c.resolution_floor <= band))
+        // NaN (no figure) is never judged either.
+        .filter(|(_, c)| c.resolution_floor > band || c.resolution_floor.is_nan())
         .map(|(n, _)| short(n))
         .collect();
     names.sort_unstable();
