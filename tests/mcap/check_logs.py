@@ -169,7 +169,8 @@ def _():
     assert header.profile == "ros2"
     st = summary.statistics
     assert st.message_count == len(msgs) == 12 * len(SAMPLES)
-    assert st.channel_count == len(ALL_TOPICS) and st.metadata_count == 2
+    # The run's record, rosbag2's, and the solver's convergence at the end of a particle run.
+    assert st.channel_count == len(ALL_TOPICS) and st.metadata_count == 3
     assert st.message_start_time == stamp_ns(SAMPLES[0])
     assert st.message_end_time == stamp_ns(SAMPLES[-1])
     assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
@@ -187,6 +188,9 @@ def _():
     assert m["version"] and m["host"] and m["start_time_utc"].endswith("Z")
     assert int(m["start_time_unix_ns"]) > 1.7e18
     assert meta["rosbag2"] == {"ROS_DISTRO": "kilted"}
+    solver = meta["sheartwin_solver"]
+    assert int(solver["solver.steps"]) > 0
+    assert 0.0 <= float(solver["solver.at_sweep_cap_fraction"]) <= 1.0
     # publish_time is the wall clock: after the start, in order.
     pubs = [p for *_, p, _ in msgs]
     assert pubs == sorted(pubs) and pubs[0] >= int(m["start_time_unix_ns"])

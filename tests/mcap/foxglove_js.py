@@ -29,6 +29,7 @@ def check_with_js(log, scratch):
     with open(log, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
+        metadata = sorted(m.name for m in reader.iter_metadata())
         messages = [[c.topic, s.name, m.log_time, plain(d)]
                     for s, c, m, d in reader.iter_decoded_messages(log_time_order=False)]
     expected = Path(scratch) / f"{Path(log).stem}.expected.json"
@@ -36,6 +37,7 @@ def check_with_js(log, scratch):
         "path": str(Path(log).resolve()),
         "message_count": summary.statistics.message_count,
         "channel_count": summary.statistics.channel_count,
+        "metadata": metadata,
         "messages": messages,
     }))
     r = subprocess.run(["node", str(JS / "check_log.mjs"), str(expected)], capture_output=True,

@@ -72,7 +72,10 @@ async function main() {
   same(reader.channelsById.size, expected.channel_count, "channel count");
   const metadata = [];
   for await (const m of reader.readMetadata()) metadata.push(m.name);
-  same(metadata.sort(), ["rosbag2", "sheartwin"], "metadata records");
+  same(metadata.sort(), expected.metadata, "metadata records");
+  for (const name of ["rosbag2", "sheartwin"]) {
+    if (!metadata.includes(name)) throw new Error(`no ${name} metadata record`);
+  }
 
   // One MessageReader per schema, from the schema's own text.
   const readers = new Map();
