@@ -10,7 +10,7 @@ speed goes as E^(-2/5): S(E) = S_rigid + k E^(-2/5), so with r = (E2/E1)^(2/5)
 S_rigid = (r S(E2) - S(E1)) / (r - 1).
 
   compare.py [--twin BIN] [--speed 2.8] [--e1 1e7 --dt1 3e-6] [--e2 5e7 --dt2 1.5e-6]
-             [--warmup 0.02] [--measure 0.04] [--out DIR] [--reuse]
+             [--warmup 0.06] [--measure 0.08] [--out DIR] [--reuse]
 
 --reuse reads runs already in DIR instead of running them again. LIGGGHTS runs on one
 core; the twin on one thread (RAYON_NUM_THREADS=1). Both under `nice -n 15`.
@@ -113,8 +113,8 @@ def main():
     p.add_argument("--dt1", type=float, default=3.0e-6)
     p.add_argument("--e2", type=float, default=5.0e7)
     p.add_argument("--dt2", type=float, default=1.5e-6)
-    p.add_argument("--warmup", type=float, default=0.02)
-    p.add_argument("--measure", type=float, default=0.04)
+    p.add_argument("--warmup", type=float, default=0.06)
+    p.add_argument("--measure", type=float, default=0.08)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default="/tmp/sheartwin-liggghts")
     p.add_argument("--reuse", action="store_true")

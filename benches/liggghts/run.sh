@@ -5,7 +5,8 @@
 #
 #   benches/liggghts/run.sh OUT_DIR [U_m_s] [E_pa] [dt_s] [warmup_s] [measure_s] [seed]
 #
-# Defaults: U 2.8, E 1e7, dt 3e-6, warm-up 0.02 s, record 0.04 s, seed 1. Prefix `nice -n 15`
+# Defaults: U 2.8, E 1e7, dt 3e-6, warm-up 0.06 s, record 0.08 s, seed 1 (0.02 s of warm-up is
+# too short from the lattice bed: README.md). Prefix `nice -n 15`
 # on a shared machine.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -13,8 +14,8 @@ out="${1:?usage: run.sh OUT_DIR [U] [E] [dt] [warmup] [measure] [seed]}"
 speed="${2:-2.8}"
 modulus="${3:-1.0e7}"
 step="${4:-3.0e-6}"
-warmup="${5:-0.02}"
-measure="${6:-0.04}"
+warmup="${5:-0.06}"
+measure="${6:-0.08}"
 seed="${7:-1}"
 
 find_liggghts() {
