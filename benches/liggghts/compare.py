@@ -3,7 +3,7 @@
 
 Runs LIGGGHTS (run.sh) at two Young's moduli and the twin at the same speed, extrapolates
 the soft-sphere stresses to rigid contacts and prints, per wall channel:
-LIGGGHTS at E1, at E2, rigid extrapolation, twin, twin / rigid.
+LIGGGHTS at E1, at E2, rigid extrapolation, twin, twin / rigid, twin / E1.
 
 Rigid extrapolation: linear in the characteristic Hertz overlap, which at a fixed impact
 speed goes as E^(-2/5): S(E) = S_rigid + k E^(-2/5), so with r = (E2/E1)^(2/5)
@@ -138,7 +138,7 @@ def main():
           f"{a.measure} s measured; LIGGGHTS blocks {blocks1} / {blocks2}")
     print(f"rigid = (r S(E2) - S(E1)) / (r - 1), r = (E2/E1)^0.4 = {r:.4f}")
     head = ("channel", f"LIGGGHTS E={a.e1:g}", f"LIGGGHTS E={a.e2:g}", "rigid (extrap.)",
-            "twin", "twin/rigid")
+            "twin", "twin/rigid", f"twin/E={a.e1:g}")
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for channel in soft1:
@@ -148,7 +148,7 @@ def main():
         rigid_err = math.hypot(r * e2, e1) / (r - 1)
         t, te = twin.get(channel, (float("nan"), float("nan")))
         print(f"| {channel} | {s1:.1f} ± {e1:.1f} | {s2:.1f} ± {e2:.1f} | "
-              f"{rigid:.1f} ± {rigid_err:.1f} | {t:.1f} ± {te:.1f} | {t / rigid:.3f} |")
+              f"{rigid:.1f} ± {rigid_err:.1f} | {t:.1f} ± {te:.1f} | {t / rigid:.3f} | {t / s1:.3f} |")
 
     def wall_time(d):
         with open(os.path.join(d, "wall_time_s.txt")) as f:
