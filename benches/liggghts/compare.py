@@ -9,7 +9,11 @@ Rigid extrapolation: linear in the characteristic Hertz overlap, which at a fixe
 speed goes as E^(-2/5): S(E) = S_rigid + k E^(-2/5), so with r = (E2/E1)^(2/5)
 S_rigid = (r S(E2) - S(E1)) / (r - 1).
 
+With --e3 (a third, stiffer modulus) it also prints the quadratic through the three
+points in x = E^(-2/5), evaluated at x = 0, and the linear fit through the two stiffer ones.
+
   compare.py [--twin BIN] [--speed 2.8] [--e1 1e7 --dt1 3e-6] [--e2 5e7 --dt2 1.5e-6]
+             [--e3 2.5e8 --dt3 0.9e-6]
              [--warmup 0.06] [--measure 0.08] [--out DIR] [--reuse]
 
 --reuse reads runs already in DIR instead of running them again. LIGGGHTS runs on one
@@ -113,6 +117,8 @@ def main():
     p.add_argument("--dt1", type=float, default=3.0e-6)
     p.add_argument("--e2", type=float, default=5.0e7)
     p.add_argument("--dt2", type=float, default=1.5e-6)
+    p.add_argument("--e3", type=float, default=None)
+    p.add_argument("--dt3", type=float, default=0.9e-6)
     p.add_argument("--warmup", type=float, default=0.06)
     p.add_argument("--measure", type=float, default=0.08)
     p.add_argument("--seed", type=int, default=1)
@@ -125,9 +131,13 @@ def main():
         "e2": os.path.join(a.out, f"liggghts_U{a.speed}_E{a.e2:g}"),
         "twin": os.path.join(a.out, f"twin_U{a.speed}"),
     }
+    if a.e3 is not None:
+        dirs["e3"] = os.path.join(a.out, f"liggghts_U{a.speed}_E{a.e3:g}")
     if not a.reuse:
         run_liggghts(dirs["e1"], a.speed, a.e1, a.dt1, a.warmup, a.measure, a.seed)
         run_liggghts(dirs["e2"], a.speed, a.e2, a.dt2, a.warmup, a.measure, a.seed)
+        if a.e3 is not None:
+            run_liggghts(dirs["e3"], a.speed, a.e3, a.dt3, a.warmup, a.measure, a.seed)
         run_twin(a.twin, dirs["twin"], a.speed, a.warmup, a.measure, a.seed)
     soft1, blocks1 = read_liggghts(dirs["e1"])
     soft2, blocks2 = read_liggghts(dirs["e2"])
@@ -150,11 +160,30 @@ def main():
         print(f"| {channel} | {s1:.1f} ± {e1:.1f} | {s2:.1f} ± {e2:.1f} | "
               f"{rigid:.1f} ± {rigid_err:.1f} | {t:.1f} ± {te:.1f} | {t / rigid:.3f} | {t / s1:.3f} |")
 
+    if a.e3 is not None:
+        soft3, _ = read_liggghts(dirs["e3"])
+        xs = [e ** -0.4 for e in (a.e1, a.e2, a.e3)]
+        print(f"\nthird modulus E={a.e3:g}: quadratic in x = E^-0.4 through all three, at x = 0;"
+              " linear through the two stiffer")
+        head = ("channel", f"E={a.e3:g}", "rigid (quadratic)", f"rigid (linear {a.e2:g}-{a.e3:g})",
+                "twin", "twin/quadratic", "twin/linear")
+        print("| " + " | ".join(head) + " |")
+        print("|" + "---|" * len(head))
+        for channel in soft1:
+            ys = [soft1[channel][0], soft2[channel][0], soft3[channel][0]]
+            # Lagrange polynomial through three points, evaluated at x = 0.
+            quad = sum(ys[i] * math.prod(xs[j] / (xs[j] - xs[i]) for j in range(3) if j != i)
+                       for i in range(3))
+            lin = (ys[2] * xs[1] - ys[1] * xs[2]) / (xs[1] - xs[2])
+            t = twin.get(channel, (float("nan"),))[0]
+            print(f"| {channel} | {ys[2]:.1f} ± {soft3[channel][1]:.1f} | {quad:.1f} | {lin:.1f} | "
+                  f"{t:.1f} | {t / quad:.3f} | {t / lin:.3f} |")
+
     def wall_time(d):
         with open(os.path.join(d, "wall_time_s.txt")) as f:
             return float(f.read())
     sim_s = a.warmup + a.measure
-    per_sim = {k: wall_time(d) / sim_s for k, d in dirs.items()}
+    per_sim = {k: wall_time(d) / sim_s for k, d in dirs.items() if k != "e3"}
     print(f"\nwall s per sim s (whole process, incl. setup): LIGGGHTS E1 {per_sim['e1']:.0f}, "
           f"E2 {per_sim['e2']:.0f}, twin {per_sim['twin']:.0f} "
           f"(twin/LIGGGHTS E1 {per_sim['twin'] / per_sim['e1']:.2f})")
