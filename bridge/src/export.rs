@@ -252,13 +252,7 @@ pub fn export(file: &Path, dir: &Path, wide: bool) -> Result<Exported, BridgeErr
         .values()
         .any(|c| by_topic.contains_key(&c.topic))
     {
-        let mut topics: Vec<&str> = log
-            .summary
-            .channels
-            .values()
-            .map(|c| c.topic.as_str())
-            .collect();
-        topics.sort_unstable();
+        let topics = log.topics();
         return Err(read::bad(
             file,
             format!(

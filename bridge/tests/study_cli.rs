@@ -7,7 +7,7 @@ mod common;
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{assert_refused, path_str, repo, scratch, sheartwin, stderr};
@@ -43,6 +43,41 @@ fn ran_and_cached(text: &str) -> (usize, usize) {
         .filter_map(|w| w.parse().ok())
         .collect();
     (numbers[0], numbers[1])
+}
+
+/// Starts the tiny study into `dir` one task at a time (`configure` sets the rest of the
+/// command) and returns once its first result is on disk.
+fn study_under_way(dir: &Path, configure: impl FnOnce(&mut Command)) -> Child {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_sheartwin"));
+    command
+        .args([
+            "study",
+            path_str(&tiny()),
+            "--out",
+            path_str(dir),
+            "--jobs",
+            "1",
+        ])
+        .stdout(Stdio::null());
+    configure(&mut command);
+    let child = command.spawn().unwrap();
+    let started = Instant::now();
+    while results(dir).is_empty() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no result appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child
+}
+
+/// Runs the study in `dir` again: it must run the tasks without a result and reuse the
+/// `kept` ones.
+fn resume_runs_only_the_rest(dir: &Path, kept: usize) {
+    let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(dir)]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));
 }
 
 #[test]
@@ -132,28 +167,9 @@ fn a_killed_study_resumes_running_only_what_is_missing() {
     let dir = study_dir("killed");
     // In a process group of its own, so the kill takes its task processes too, as a
     // Ctrl-C on a terminal or a killed job does.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .args([
-            "study",
-            path_str(&tiny()),
-            "--out",
-            path_str(&dir),
-            "--jobs",
-            "1",
-        ])
-        .process_group(0)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let started = Instant::now();
-    while results(&dir).is_empty() {
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "no result appeared"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = study_under_way(&dir, |c| {
+        c.process_group(0).stderr(Stdio::null());
+    });
     let group = format!("-{}", child.id());
     let killed = Command::new("kill")
         .args(["-KILL", "--", &group])
@@ -163,36 +179,16 @@ fn a_killed_study_resumes_running_only_what_is_missing() {
     child.wait().unwrap();
     let kept = results(&dir).len();
     assert!((1..9).contains(&kept), "{kept} results after the kill");
-    let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
-    assert!(resumed.status.success(), "{}", stderr(&resumed));
-    assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));
+    resume_runs_only_the_rest(&dir, kept);
     assert!(dir.join("report/study.json").exists());
 }
 
 #[test]
 fn sigterm_stops_a_study_and_its_tasks_and_a_rerun_goes_on() {
     let dir = study_dir("sigterm");
-    let child = Command::new(env!("CARGO_BIN_EXE_sheartwin"))
-        .args([
-            "study",
-            path_str(&tiny()),
-            "--out",
-            path_str(&dir),
-            "--jobs",
-            "1",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let started = Instant::now();
-    while results(&dir).is_empty() {
-        assert!(
-            started.elapsed() < Duration::from_secs(120),
-            "no result appeared"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let child = study_under_way(&dir, |c| {
+        c.stderr(Stdio::piped());
+    });
     // To the study alone, as `kill` or a supervisor sends it: its tasks are its to end.
     let sent = Instant::now();
     let killed = Command::new("kill")
@@ -216,9 +212,7 @@ fn sigterm_stops_a_study_and_its_tasks_and_a_rerun_goes_on() {
         kept,
         "a task ran on after the study stopped"
     );
-    let resumed = sheartwin(&["study", path_str(&tiny()), "--out", path_str(&dir)]);
-    assert!(resumed.status.success(), "{}", stderr(&resumed));
-    assert_eq!(ran_and_cached(&stderr(&resumed)), (9 - kept, kept));
+    resume_runs_only_the_rest(&dir, kept);
 }
 
 #[test]

@@ -127,6 +127,18 @@ impl Log {
         })
     }
 
+    /// Every channel's topic, sorted (for messages that name what a log has).
+    pub fn topics(&self) -> Vec<&str> {
+        let mut topics: Vec<&str> = self
+            .summary
+            .channels
+            .values()
+            .map(|c| c.topic.as_str())
+            .collect();
+        topics.sort_unstable();
+        topics
+    }
+
     /// The metadata record named `name`, if the file has one.
     pub fn metadata(
         &mut self,

@@ -262,13 +262,7 @@ fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
         path: path.to_path_buf(),
         reason,
     };
-    let mut recorded: Vec<&str> = log
-        .summary
-        .channels
-        .values()
-        .map(|c| c.topic.as_str())
-        .collect();
-    recorded.sort_unstable();
+    let recorded = log.topics();
     for t in args.topics.iter().chain(remaps.keys()) {
         if !recorded.contains(&t.as_str()) {
             return Err(usage(format!(

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use super::report::{short, CaseRow, Report, CHANNELS};
+use super::report::{judged, short, CaseRow, Report, CHANNELS};
 use crate::BridgeError;
 
 const COLOURS: [RGBColor; 8] = [
@@ -83,7 +83,7 @@ fn error_of(case: &CaseRow, channel: Option<&str>, judged_band: f64) -> Option<(
             let judged = || {
                 case.channels
                     .values()
-                    .filter(|e| e.resolution_floor <= judged_band)
+                    .filter(|e| judged(e.resolution_floor, judged_band))
             };
             // A case with no channel judged has no point to draw.
             judged().next()?;
@@ -94,6 +94,12 @@ fn error_of(case: &CaseRow, channel: Option<&str>, judged_band: f64) -> Option<(
         }
     };
     Some((case.real_time_factor, error.max(FLOOR), noise))
+}
+
+/// The widest of the report's bands: the worst-channel figure judges the channels the
+/// reference resolves at it.
+fn loosest_band(report: &Report) -> f64 {
+    report.bands.iter().fold(0.0, |a: f64, b| a.max(*b))
 }
 
 /// A relative error as a percentage with as many digits as it needs (`20 %`, `0.5 %`).
@@ -123,7 +129,7 @@ fn pareto<'a>(cases: &[(&'a CaseRow, (f64, f64, bool))]) -> Vec<(&'a CaseRow, (f
 
 fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(), String> {
     let e = |err: &dyn std::fmt::Display| err.to_string();
-    let judged_band = report.bands.iter().fold(0.0, |a: f64, b| a.max(*b));
+    let judged_band = loosest_band(report);
     let all: Vec<(usize, &CaseRow, (f64, f64, bool))> = report
         .cases
         .iter()
@@ -141,7 +147,7 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
         y_hi = y_hi.max(*y);
     }
     let y_lo = (y_lo / 2.0).max(FLOOR);
-    let y_hi = y_hi.max(report.bands.iter().fold(0.0, |a: f64, b| a.max(*b)));
+    let y_hi = y_hi.max(judged_band);
     if all.is_empty() {
         (x_lo, x_hi) = (1e-4, 1.0);
     }
@@ -235,7 +241,7 @@ fn error_figure(report: &Report, channel: Option<&str>, path: &Path) -> Result<(
 fn profile_figure(report: &Report, k: usize, path: &Path) -> Result<(), String> {
     let e = |err: &dyn std::fmt::Display| err.to_string();
     let reference = &report.references[k];
-    let judged_band = report.bands.iter().fold(0.0, |a: f64, b| a.max(*b));
+    let judged_band = loosest_band(report);
     let mine: Vec<(&CaseRow, (f64, f64, bool))> = report
         .cases
         .iter()

@@ -347,7 +347,7 @@ impl CaseRow {
         } else if self
             .channels
             .values()
-            .any(|e| e.resolution_floor <= band && e.resolution > band)
+            .any(|e| judged(e.resolution_floor, band) && e.resolution > band)
         {
             Verdict::NotResolved
         } else {
@@ -363,6 +363,12 @@ pub enum Verdict {
     NotResolved,
 }
 
+/// Whether a channel whose reference has `resolution_floor` is judged at `band`: its
+/// reference alone resolves the band (a NaN floor, no figure, never does).
+pub(super) fn judged(resolution_floor: f64, band: f64) -> bool {
+    resolution_floor <= band
+}
+
 /// The answer at a point and band where the reference resolves no channel: any setting
 /// would pass, which says nothing.
 const NOTHING_JUDGED: &str = "nothing judged: the reference resolves no channel at this band";
@@ -373,7 +379,7 @@ fn judges_any(references: &[ReferenceAt], point: &str, band: f64) -> bool {
         .iter()
         .filter(|r| r.point == point)
         .flat_map(|r| r.channels.values())
-        .any(|c| c.resolution_floor <= band)
+        .any(|c| judged(c.resolution_floor, band))
 }
 
 /// The channels at `point` (every point when `None`) that `band` cannot judge, short names.
@@ -382,8 +388,7 @@ fn unjudged(references: &[ReferenceAt], point: Option<&str>, band: f64) -> Vec<S
         .iter()
         .filter(|r| point.is_none_or(|p| r.point == p))
         .flat_map(|r| r.channels.iter())
-        // NaN (no figure) is never judged either.
-        .filter(|(_, c)| c.resolution_floor > band || c.resolution_floor.is_nan())
+        .filter(|(_, c)| !judged(c.resolution_floor, band))
         .map(|(n, _)| short(n))
         .collect();
     names.sort_unstable();
