@@ -111,7 +111,8 @@ def run_twin(binary, out, speed, warmup, measure, seed):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--twin", default="/work/sheartwin-study-bin")
+    p.add_argument("--twin", default=os.path.join(HERE, "..", "..", "target", "release", "sheartwin"),
+                   help="the sheartwin binary (default: the repository's release build, cargo build --release)")
     p.add_argument("--speed", type=float, default=2.8)
     p.add_argument("--e1", type=float, default=1.0e7)
     p.add_argument("--dt1", type=float, default=3.0e-6)

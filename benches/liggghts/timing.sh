@@ -13,7 +13,8 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 out="${1:?usage: timing.sh OUT CHECKPOINT [TWIN_BIN] [ROUNDS] [U] [stretch_s]}"
 checkpoint="${2:?checkpoint}"
-twin="${3:-/work/sheartwin-study-bin}"
+# TWIN_BIN defaults to the repository's release build (cargo build --release).
+twin="${3:-$here/../../target/release/sheartwin}"
 rounds="${4:-3}"
 speed="${5:-2.8}"
 stretch="${6:-0.01}"
