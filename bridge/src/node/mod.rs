@@ -206,7 +206,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             .spawn(move || {
                 let end = publish.run(sample_rx, event_rx);
                 let _ = done_tx.send(());
-                end
+                (end, publish)
             })
             .map_err(|e| BridgeError::Thread {
                 what: "publish thread",
@@ -234,12 +234,15 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         })
         .await
         .map_err(|_| BridgeError::ThreadEnded("joining"))?;
-        let end = match end {
-            (true, Ok(end)) => RunEnd { stopped_by, ..end? },
+        let (end, publish) = match end {
+            (true, Ok((end, publish))) => (RunEnd { stopped_by, ..end? }, publish),
             (false, _) => return Err(BridgeError::ThreadEnded("simulation")),
             (true, Err(_)) => return Err(BridgeError::ThreadEnded("publish")),
         };
+        // The writers live through the flush: a reliable reader that missed one of the
+        // last samples gets it resent now (dropped writers resend nothing).
         tokio::time::sleep(FLUSH).await;
+        drop(publish);
         drop(node);
         Ok::<_, BridgeError>(end)
     })?;

@@ -114,9 +114,11 @@ pub struct PublishLoop {
 }
 
 impl PublishLoop {
-    /// Publishes until the simulation reports the end of the run.
+    /// Publishes until the simulation reports the end of the run. Takes `&self`, so the
+    /// caller keeps the publishers (and their reliable writers' resend queues) alive while
+    /// the last samples are flushed.
     pub fn run(
-        self,
+        &self,
         samples: Receiver<Handoff>,
         events: Receiver<Event>,
     ) -> Result<RunEnd, BridgeError> {

@@ -215,6 +215,7 @@ impl Twin {
             friction_bead: scene.effects.bead_friction.as_ref().map(|f| f.coefficient),
             friction_wall: scene.effects.wall_friction.as_ref().map(|f| f.coefficient),
             friction_law: c.friction_law,
+            tangential_restitution: c.tangential_restitution,
             // Fractions of the speed scale: set with the trough speed (`set_speed`).
             bounce_threshold_m_s: 0.0,
             iterations: c.solver_iterations,

@@ -86,6 +86,12 @@ pub struct Contact {
     /// `isotropic`: friction up to mu*Fn against the slip vector (physically sound);
     /// `per_axis`: the paper's per-axis form, up to mu*Fn on each tangential axis.
     pub friction_law: FrictionLaw,
+    /// Tangential restitution of a sticking impact (Walton's beta0, 0 to 1): friction
+    /// drives the contact point's slip to -beta0 times its slip before the impact, within
+    /// the Coulomb limit. 0 is the paper's operator (friction until rolling); a soft
+    /// Hertz-Mindlin contact gives back part of the slip through its tangential spring
+    /// (beta near +0.2 in LIGGGHTS at E = 1e7 Pa, `benches/liggghts/checks/oblique.in`).
+    pub tangential_restitution: f64,
     /// Approach speeds below this fraction of the flow's speed scale
     /// ([`Scene::speed_scale_m_s`]) are resting contacts (no bounce): the standard
     /// regularisation of inelastic collapse in rigid-body solvers. 5e-4 is the former
@@ -287,6 +293,7 @@ impl Default for Contact {
             restitution_bead: 0.9,
             restitution_wall: 0.9,
             friction_law: FrictionLaw::Isotropic,
+            tangential_restitution: 0.0,
             bounce_threshold: 5.0e-4,
             solver_iterations: 8,
             solver_tolerance: 5.0e-5,
@@ -484,7 +491,13 @@ impl Scene {
             block_s: self.measure.block_s,
             ..Measure::default()
         };
-        Sha256::digest(physics.to_toml().as_bytes())[..8]
+        let mut text = physics.to_toml();
+        // Added after calibrations were made: at its default (0, the paper's operator) it
+        // is left out, so the scenes that do not use it keep their hashes.
+        if physics.contact.tangential_restitution == 0.0 {
+            text = text.replacen("\ntangential_restitution = 0.0\n", "\n", 1);
+        }
+        Sha256::digest(text.as_bytes())[..8]
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect()
@@ -607,6 +620,12 @@ impl Scene {
         range("contact.overlap_slop", self.contact.overlap_slop, 0.0, 0.05)?;
         range("contact.skin", self.contact.skin, 0.01, 1.0)?;
         range("contact.warm_start", self.contact.warm_start, 0.0, 1.0)?;
+        range(
+            "contact.tangential_restitution",
+            self.contact.tangential_restitution,
+            0.0,
+            1.0,
+        )?;
         range(
             "drive.speed_m_s",
             self.drive.speed_m_s,
@@ -881,6 +900,7 @@ mod tests {
             "beads.solid_fraction=0.58",
             "effects.gravity=false",
             "contact.restitution_bead=0.8",
+            "contact.tangential_restitution=0.2",
         ] {
             let other = base.with_overrides(&parse(&[change])).unwrap();
             assert_ne!(other.calibration_hash(), hash, "{change}");

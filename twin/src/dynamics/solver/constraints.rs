@@ -185,6 +185,8 @@ pub(super) struct Kernel {
     pub mu_bead: f64,
     pub mu_wall: f64,
     pub per_axis: bool,
+    /// Tangential restitution of rebounding contacts (Walton's beta0).
+    pub beta: f64,
     /// Normal impulse equal to an impact at the bounce threshold (pair, wall).
     pub rebound_pair: f64,
     pub rebound_wall: f64,
@@ -207,6 +209,7 @@ impl Kernel {
             mu_bead: s.friction_bead.unwrap_or(0.0),
             mu_wall: s.friction_wall.unwrap_or(0.0),
             per_axis: s.friction_law == FrictionLaw::PerAxis,
+            beta: s.tangential_restitution,
             rebound_pair: 0.5 * m.mass_kg * s.bounce_threshold_m_s,
             rebound_wall: m.mass_kg * s.bounce_threshold_m_s,
             tolerance_m_s: s.tolerance_m_s,
@@ -231,6 +234,20 @@ pub(super) fn coulomb(p: DVec3, limit: f64, per_axis: Option<(DVec3, DVec3)>) ->
             let b = p.dot(t2).clamp(-limit, limit);
             t1 * a + t2 * b
         }
+    }
+}
+
+/// The slip a contact's friction drives toward: none (friction until rolling, the
+/// paper's operator), or once the contact has rebounded (the restitution phase set its
+/// `lambda_min`) `-beta` times its slip before the solve: Walton's tangential restitution
+/// of a sticking impact. The Coulomb limit still caps the impulse, so a sliding impact
+/// behaves as before.
+#[inline(always)]
+pub(super) fn slip_target(u0: DVec3, n: DVec3, lambda_min: f64, beta: f64) -> DVec3 {
+    if beta != 0.0 && lambda_min > 0.0 {
+        (u0 - n * u0.dot(n)) * -beta
+    } else {
+        DVec3::ZERO
     }
 }
 

@@ -65,6 +65,9 @@ pub struct SolverSettings {
     pub friction_bead: Option<f64>,
     pub friction_wall: Option<f64>,
     pub friction_law: FrictionLaw,
+    /// Walton's beta0: a rebounding contact's friction drives its slip to -beta0 times the
+    /// slip before the solve (0: stops the slip, the paper's operator).
+    pub tangential_restitution: f64,
     /// Approach speed below which a contact rests (the scene's fraction of its speed scale).
     pub bounce_threshold_m_s: f64,
     pub iterations: u32,
@@ -383,6 +386,7 @@ mod testing {
             friction_bead: Some(0.5),
             friction_wall: Some(0.5),
             friction_law: FrictionLaw::Isotropic,
+            tangential_restitution: 0.0,
             bounce_threshold_m_s: 5e-4,
             iterations: 8,
             tolerance_m_s: 5e-5,

@@ -5,7 +5,9 @@ use glam::DVec3;
 
 use crate::geometry::{pair_velocity, wall_velocity};
 
-use super::constraints::{coulomb, pair_tangents, Kernel, PairContact, SlabContacts, WallContact};
+use super::constraints::{
+    coulomb, pair_tangents, slip_target, Kernel, PairContact, SlabContacts, WallContact,
+};
 
 /// How far one contact condition is from holding after the solve, over a step's contacts:
 /// each contact's residual is a speed (see [`Residuals`]), summed as its square.
@@ -253,7 +255,7 @@ fn record_pair<const RESIDUALS: bool>(
         let m = ContactMasses::new(k, k.mass_n_pair, k.mass_t_pair, k.mu_bead);
         res.normal(c.lambda, c.lambda_min, c.target_m_s, un, &m);
         if k.mu_bead > 0.0 {
-            let slip = u1 - c.n * un;
+            let slip = u1 - c.n * un - slip_target(c.u0, c.n, c.lambda_min, k.beta);
             res.friction(c.friction, slip, c.lambda, &m, || pair_tangents(c.n));
         }
     }
@@ -287,7 +289,7 @@ pub(super) fn record_wall<const RESIDUALS: bool>(
         let m = ContactMasses::new(k, mass_n, k.mass_t_wall, k.mu_wall);
         res.normal(c.lambda, c.lambda_min, c.target_m_s, un, &m);
         if k.mu_wall > 0.0 {
-            let slip = u1 - n * un;
+            let slip = u1 - n * un - slip_target(c.u0, n, c.lambda_min, k.beta);
             res.friction(c.friction, slip, c.lambda, &m, || c.wall.tangents());
         }
     }

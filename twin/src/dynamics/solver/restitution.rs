@@ -130,6 +130,68 @@ mod tests {
         assert_eq!(bodies.stamp, vec![2, 2]);
     }
 
+    /// A bead landing on the floor at 45 degrees without spin, solved as the solver does:
+    /// compression sweep, restitution, one more sweep; returns the contact point's slip
+    /// before and after, and the normal speed after.
+    fn oblique_landing(beta: f64, mu: f64) -> (DVec3, DVec3, f64) {
+        let m = material();
+        let mut s = settings();
+        s.tangential_restitution = beta;
+        s.friction_wall = Some(mu);
+        let k = Kernel::new(&m, &s);
+        let mut bodies = Bodies::at_rest(1);
+        bodies.velocity[0] = DVec3::new(1.0, -1.0, 0.0);
+        let slip = |b: &Bodies| {
+            let u = crate::geometry::wall_velocity(
+                DVec3::ZERO,
+                b.velocity[0],
+                b.spin[0],
+                Wall::Floor.normal(),
+                m.radius_m,
+            );
+            let un = u.dot(Wall::Floor.normal());
+            (u - Wall::Floor.normal() * un, un)
+        };
+        let mut c = wall(0, Wall::Floor);
+        c.impact = true;
+        c.restitution = 0.9;
+        c.u0 = DVec3::new(-1.0, 1.0, 0.0);
+        let mut slab = SlabContacts::default();
+        slab.walls.push(c);
+        let (before, _) = slip(&bodies);
+        let pass = |epoch| Sweep {
+            epoch,
+            all: true,
+            threshold: 0.0,
+        };
+        sweep_slab::<true>(&mut slab, &k, bodies.ptr(), pass(1));
+        restitute_slab(&mut slab, &k, bodies.ptr(), 2);
+        sweep_slab::<true>(&mut slab, &k, bodies.ptr(), pass(3));
+        let (after, normal) = slip(&bodies);
+        (before, after, normal)
+    }
+
+    #[test]
+    fn a_sticking_impact_gives_back_beta_times_its_slip_and_a_sliding_one_is_capped() {
+        // beta 0, the paper's operator: the slip is stopped.
+        let (before, after, normal) = oblique_landing(0.0, 0.5);
+        assert!((before - DVec3::new(-1.0, 0.0, 0.0)).length() < 1e-15);
+        assert!(after.length() < 1e-12, "{after}");
+        assert!((normal - 0.9).abs() < 1e-12);
+        // Sticking (mu (1 + e) = 0.95 against (1 + beta) 2/7 of the slip impulse): the
+        // slip reverses to -beta times what it was; the normal rebound is unchanged.
+        let (_, after, normal) = oblique_landing(0.3, 0.5);
+        assert!((after - before * -0.3).length() < 1e-12, "{after}");
+        assert!((normal - 0.9).abs() < 1e-12);
+        // Sliding (mu = 0.1): the friction impulse is mu (1 + e) times the normal one,
+        // whatever beta asks for.
+        for beta in [0.0, 0.3] {
+            let (_, after, _) = oblique_landing(beta, 0.1);
+            let slip_change = 0.1 * 1.9 * 3.5; // mu (1 + e) v_n / (2/7)
+            assert!((after.x - (-1.0 + slip_change)).abs() < 1e-12, "{after}");
+        }
+    }
+
     #[test]
     fn only_impacts_and_hard_pushed_fresh_contacts_rebound() {
         let t = 1.0;

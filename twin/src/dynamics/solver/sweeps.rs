@@ -8,7 +8,7 @@ use crate::geometry::pair_velocity;
 use crate::geometry::wall_velocity;
 
 use super::bodies::BodyPtr;
-use super::constraints::{coulomb, pair_tangents, Kernel, SlabContacts, WallContact};
+use super::constraints::{coulomb, pair_tangents, slip_target, Kernel, SlabContacts, WallContact};
 use super::{ContactSolver, SolverSettings, PARALLEL_MIN_CONTACTS};
 
 /// Which contacts a sweep visits.
@@ -123,7 +123,7 @@ pub(super) fn sweep_slab<const SPIN: bool>(
         if SPIN && k.mu_bead > 0.0 {
             // A normal impulse changes only the normal relative velocity (no spin for a
             // central force), so the slip is the one measured before it.
-            let slip = u - n * un;
+            let slip = u - n * un - slip_target(c.u0, n, c.lambda_min, k.beta);
             let axes = k.per_axis.then(|| pair_tangents(n));
             let new_f = coulomb(
                 c.friction - slip * k.mass_t_pair,
@@ -194,7 +194,8 @@ pub(super) fn sweep_wall<const SPIN: bool>(
     *v -= n * (dl * k.inv_mass);
     let mut change = dl.abs();
     if SPIN && k.mu_wall > 0.0 {
-        let slip = u - n * un; // unchanged by the normal impulse
+        // The slip is unchanged by the normal impulse.
+        let slip = u - n * un - slip_target(c.u0, n, c.lambda_min, k.beta);
         let axes = k.per_axis.then(|| c.wall.tangents());
         let new_f = coulomb(
             c.friction - slip * k.mass_t_wall,
