@@ -7,7 +7,11 @@ on a staggered lattice that fits between the walls without overlaps, thinned at 
 to the twin's count, with small random velocities (the twin's 0.05 m/s per component). The
 warm-up shears the lattice away.
 
-Usage: make_bed.py OUT_DIR [--seed N] [--count N]
+With --gap-m the lattice fills a taller gap and the lid starts there (a servo lid then
+brings it down onto the bed: `load_control.in`); --wall-height-m makes the side walls and
+the box taller than the gap, so the lid can rise.
+
+Usage: make_bed.py OUT_DIR [--seed N] [--count N] [--gap-m H] [--wall-height-m W]
 """
 
 import argparse
@@ -32,7 +36,7 @@ def twin_bead_count():
     return round(SOLID_FRACTION * LENGTH_M * WIDTH_M * GAP_M / bead_volume)
 
 
-def lattice_sites():
+def lattice_sites(gap_m):
     """Body-centred layers: each layer a rectangular grid, every other one shifted by half a
     cell in x and z, spaced in y so that neighbours in adjacent layers are at least D apart."""
     radius = DIAMETER_M / 2.0
@@ -42,7 +46,7 @@ def lattice_sites():
     z_lo, z_hi = radius + clearance, WIDTH_M - radius - clearance
     nz = int((z_hi - z_lo) / (DIAMETER_M * 1.02)) + 1
     az = (z_hi - z_lo) / (nz - 1)
-    y_lo, y_hi = radius + clearance, GAP_M - radius - clearance
+    y_lo, y_hi = radius + clearance, gap_m - radius - clearance
     min_dy = math.sqrt(max(DIAMETER_M**2 * 1.0004 - (ax / 2) ** 2 - (az / 2) ** 2, 0.0))
     ny = int((y_hi - y_lo) / min_dy) + 1
     dy = (y_hi - y_lo) / (ny - 1)
@@ -56,9 +60,9 @@ def lattice_sites():
     return sites
 
 
-def write_data(path, count, seed):
+def write_data(path, count, seed, gap_m, wall_height_m):
     rng = random.Random(seed)
-    sites = lattice_sites()
+    sites = lattice_sites(gap_m)
     if len(sites) < count:
         raise SystemExit(f"lattice holds {len(sites)} beads, {count} asked")
     chosen = rng.sample(sites, count)
@@ -66,7 +70,7 @@ def write_data(path, count, seed):
         out.write("sheartwin 0.52 fixed gap: starting bed (benches/liggghts/make_bed.py)\n\n")
         out.write(f"{count} atoms\n1 atom types\n\n")
         out.write(f"0.0 {LENGTH_M:.9g} xlo xhi\n")
-        out.write(f"{-BOX_MARGIN_M:.9g} {GAP_M + BOX_MARGIN_M:.9g} ylo yhi\n")
+        out.write(f"{-BOX_MARGIN_M:.9g} {wall_height_m + BOX_MARGIN_M:.9g} ylo yhi\n")
         out.write(f"{-BOX_MARGIN_M:.9g} {WIDTH_M + BOX_MARGIN_M:.9g} zlo zhi\n\n")
         out.write("Atoms\n\n")
         for n, (x, y, z) in enumerate(chosen, start=1):
@@ -92,12 +96,12 @@ def write_rectangle_stl(path, corners):
         out.write(f"endsolid {name}\n")
 
 
-def write_meshes(out_dir):
-    L, H, W = LENGTH_M, GAP_M, WIDTH_M
+def write_meshes(out_dir, gap_m, wall_height_m):
+    L, H, S, W = LENGTH_M, gap_m, wall_height_m, WIDTH_M
     write_rectangle_stl(f"{out_dir}/floor.stl", [(0, 0, 0), (L, 0, 0), (L, 0, W), (0, 0, W)])
     write_rectangle_stl(f"{out_dir}/lid.stl", [(0, H, 0), (L, H, 0), (L, H, W), (0, H, W)])
-    write_rectangle_stl(f"{out_dir}/inner.stl", [(0, 0, 0), (L, 0, 0), (L, H, 0), (0, H, 0)])
-    write_rectangle_stl(f"{out_dir}/outer.stl", [(0, 0, W), (L, 0, W), (L, H, W), (0, H, W)])
+    write_rectangle_stl(f"{out_dir}/inner.stl", [(0, 0, 0), (L, 0, 0), (L, S, 0), (0, S, 0)])
+    write_rectangle_stl(f"{out_dir}/outer.stl", [(0, 0, W), (L, 0, W), (L, S, W), (0, S, W)])
 
 
 def main():
@@ -105,10 +109,13 @@ def main():
     parser.add_argument("out_dir")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--count", type=int, default=twin_bead_count())
+    parser.add_argument("--gap-m", type=float, default=GAP_M)
+    parser.add_argument("--wall-height-m", type=float, default=None)
     args = parser.parse_args()
+    wall_height_m = args.wall_height_m or args.gap_m
     os.makedirs(args.out_dir, exist_ok=True)
-    sites = write_data(f"{args.out_dir}/bed.data", args.count, args.seed)
-    write_meshes(args.out_dir)
+    sites = write_data(f"{args.out_dir}/bed.data", args.count, args.seed, args.gap_m, wall_height_m)
+    write_meshes(args.out_dir, args.gap_m, wall_height_m)
     print(f"beads {args.count} on {sites} lattice sites; meshes floor lid inner outer")
 
 
