@@ -1,5 +1,7 @@
 //! The comparison: per hold segment and channel, the mean and spread of trace and twin, the
-//! twin's error, the settling time after the step, and a verdict against the tolerance spec.
+//! twin's error, the settling time after the step, and a verdict against the tolerance spec;
+//! where the inputs do not hold (ramps, sweeps), the same per window of the trace. The trace
+//! is cut into pieces first (`pieces`): holds judged hold by hold, ramps window by window.
 //! IO-free: series in, report out.
 
 use std::collections::BTreeMap;
@@ -7,7 +9,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 use twin::measure::BlockStats;
 
-use super::spec::{ChannelTolerance, Tolerance};
+use super::spec::{ChannelTolerance, Judge, Tolerance};
 use super::trace::{Quantity, Series, Trace};
 
 /// Mean and spread of the samples of one hold.
@@ -70,6 +72,92 @@ pub struct Segment {
     pub channels: BTreeMap<&'static str, SegmentChannel>,
 }
 
+/// A stretch of the trace judged one way.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Piece {
+    pub index: usize,
+    /// `hold`: one hold segment, judged as a hold; `ramp`: a run of hold segments too short
+    /// to judge one by one (or the whole trace, `judge = "windows"`), judged in windows.
+    pub kind: &'static str,
+    pub start_s: f64,
+    pub end_s: f64,
+    /// The first and last hold segment it spans.
+    pub segments: (usize, usize),
+    /// The inputs whose setting changes within it (`speed`, `load`).
+    pub varies: Vec<&'static str>,
+}
+
+impl Piece {
+    pub const HOLD: &'static str = "hold";
+    pub const RAMP: &'static str = "ramp";
+}
+
+/// Mean and spread of the samples of one window of a ramp.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WindowStats {
+    pub samples: usize,
+    pub mean: f64,
+    /// Standard deviation about the window's least-squares line: the noise, not the ramp.
+    pub sd: f64,
+    /// From the integrated autocorrelation time of those deviations
+    /// (`twin::measure::BlockStats`).
+    pub effective_samples: f64,
+    /// Standard error of the mean: sd / sqrt(effective samples).
+    pub sem: f64,
+}
+
+impl WindowStats {
+    /// Of three samples or more (a line and a spread about it).
+    pub fn of(times: &[f64], values: &[f64]) -> Option<WindowStats> {
+        let n = values.len();
+        if n < 3 {
+            return None;
+        }
+        let mean = BlockStats::of(values).mean;
+        let time_mean = times.iter().sum::<f64>() / n as f64;
+        let (mut sxy, mut sxx) = (0.0, 0.0);
+        for (t, v) in times.iter().zip(values) {
+            sxy += (t - time_mean) * (v - mean);
+            sxx += (t - time_mean).powi(2);
+        }
+        let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        let deviations: Vec<f64> = times
+            .iter()
+            .zip(values)
+            .map(|(t, v)| v - mean - slope * (t - time_mean))
+            .collect();
+        let noise = BlockStats::of(&deviations);
+        // Two degrees of freedom went into the line.
+        let sd = (deviations.iter().map(|d| d * d).sum::<f64>() / (n - 2) as f64).sqrt();
+        Some(WindowStats {
+            samples: n,
+            mean,
+            sd,
+            effective_samples: noise.effective_blocks,
+            sem: sd / noise.effective_blocks.sqrt(),
+        })
+    }
+}
+
+/// One channel in one window of a ramp piece.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Window {
+    /// Its place in the channel's windows.
+    pub index: usize,
+    pub piece: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub trace: Option<WindowStats>,
+    pub twin: Option<WindowStats>,
+    /// Twin mean minus trace mean.
+    pub error: Option<f64>,
+    pub relative_error: Option<f64>,
+    pub band: Option<f64>,
+    /// `None` where not judged: no spec entry, or fewer effective samples than the spec's
+    /// `window_effective_samples` on either side (the whole piece then is one window).
+    pub pass: Option<bool>,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ChannelVerdict {
     pub unit: &'static str,
@@ -79,13 +167,35 @@ pub struct ChannelVerdict {
     /// self-trace of the same scene and seed.
     pub exact: bool,
     pub failed_segments: Vec<usize>,
+    /// The comparisons made: `holds`, `windows` (written only where a ramp was judged).
+    #[serde(skip_serializing_if = "holds_only")]
+    pub comparisons: Vec<&'static str>,
+    /// Indexes into the channel's `windows`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failed_windows: Vec<usize>,
     pub max_abs_error: Option<f64>,
     pub max_relative_error: Option<f64>,
 }
 
+/// A report of a trace of holds alone reads as it did before windows were judged.
+fn holds_only(comparisons: &[&str]) -> bool {
+    comparisons == ["holds"]
+}
+
+fn no_ramp(pieces: &[Piece]) -> bool {
+    pieces.iter().all(|p| p.kind == Piece::HOLD)
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Comparison {
+    /// How the trace was cut (written only where it has a ramp).
+    #[serde(skip_serializing_if = "no_ramp")]
+    pub pieces: Vec<Piece>,
+    /// The hold segments judged as holds.
     pub segments: Vec<Segment>,
+    /// Per channel, the windows of the ramp pieces.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub windows: BTreeMap<&'static str, Vec<Window>>,
     pub channels: BTreeMap<&'static str, ChannelVerdict>,
     /// The twin's trough speed held every speed setting of the trace, and its lid stress
     /// moved the way every load step went.
@@ -94,18 +204,103 @@ pub struct Comparison {
     pub verdict: &'static str,
 }
 
+/// The samples in `[from_s, to_s)` of a series in time order.
 fn window(s: &Series, from_s: f64, to_s: f64) -> (Vec<f64>, Vec<f64>) {
-    s.time_s
-        .iter()
-        .zip(&s.value)
-        .filter(|(t, _)| **t >= from_s - 1e-12 && **t < to_s - 1e-12)
-        .map(|(t, v)| (*t, *v))
-        .unzip()
+    let first = s.time_s.partition_point(|t| *t < from_s - 1e-12);
+    let end = s.time_s.partition_point(|t| *t < to_s - 1e-12).max(first);
+    (s.time_s[first..end].to_vec(), s.value[first..end].to_vec())
 }
 
-fn band(t: &ChannelTolerance, trace: &HoldStats, twin: &HoldStats) -> f64 {
-    let floor = t.band_abs.max(t.band_rel * trace.mean.abs());
-    floor + t.spread_k * (trace.sem.powi(2) + twin.sem.powi(2)).sqrt()
+/// The allowed |twin mean - trace mean|, of the trace's mean and both standard errors.
+fn band(t: &ChannelTolerance, trace_mean: f64, trace_sem: f64, twin_sem: f64) -> f64 {
+    let floor = t.band_abs.max(t.band_rel * trace_mean.abs());
+    floor + t.spread_k * (trace_sem.powi(2) + twin_sem.powi(2)).sqrt()
+}
+
+/// The trace cut for judging: each hold segment of at least `min_hold_samples` trace samples
+/// a hold, each run of shorter ones a ramp (`judge = "auto"`); or all holds, or one ramp.
+pub fn pieces(trace: &Trace, tolerance: &Tolerance) -> Vec<Piece> {
+    let holds = trace.holds();
+    let times = trace
+        .series
+        .get(&Quantity::TroughSpeed)
+        .map_or(&[][..], |s| s.time_s.as_slice());
+    let samples_in = |from_s: f64, to_s: f64| {
+        let first = times.partition_point(|t| *t < from_s - 1e-12);
+        let end = times.partition_point(|t| *t < to_s - 1e-12);
+        end.saturating_sub(first)
+    };
+    let mut pieces: Vec<Piece> = Vec::new();
+    let mut first_setting = holds.first().map(|h| h.2);
+    for (i, (start_s, end_s, setting)) in holds.iter().copied().enumerate() {
+        let is_hold = match tolerance.judge {
+            Judge::Holds => true,
+            Judge::Windows => false,
+            Judge::Auto => samples_in(start_s, end_s) >= tolerance.min_hold_samples,
+        };
+        match pieces.last_mut() {
+            Some(p) if !is_hold && p.kind == Piece::RAMP => {
+                p.end_s = end_s;
+                p.segments.1 = i;
+                let first = first_setting.unwrap_or(setting);
+                for (name, varies) in [
+                    ("speed", setting.0 != first.0),
+                    ("load", setting.1 != first.1),
+                ] {
+                    if varies && !p.varies.contains(&name) {
+                        p.varies.push(name);
+                    }
+                }
+            }
+            _ => {
+                first_setting = Some(setting);
+                pieces.push(Piece {
+                    index: pieces.len(),
+                    kind: if is_hold { Piece::HOLD } else { Piece::RAMP },
+                    start_s,
+                    end_s,
+                    segments: (i, i),
+                    varies: Vec::new(),
+                });
+            }
+        }
+    }
+    pieces
+}
+
+/// Consecutive windows over `[from_s, to_s)`, each long enough for `effective` effective
+/// samples of trace and twin: the shortest of `effective`, twice, four times ... samples
+/// (so shorter windows nest in longer ones) at which every window has them, else the whole
+/// span as one window. The last window takes the remainder.
+fn windows_of(
+    trace: &Series,
+    twin: &Series,
+    (from_s, to_s): (f64, f64),
+    sample_period_s: f64,
+    effective: f64,
+) -> Vec<(f64, f64, Option<WindowStats>, Option<WindowStats>)> {
+    let stats = |s: &Series, a: f64, b: f64| {
+        let (t, v) = window(s, a, b);
+        WindowStats::of(&t, &v)
+    };
+    let enough = |s: &Option<WindowStats>| s.is_some_and(|s| s.effective_samples >= effective);
+    let span_s = to_s - from_s;
+    let mut samples = (effective.ceil() as usize).max(3);
+    loop {
+        let length_s = samples as f64 * sample_period_s;
+        let count = ((span_s / length_s + 1e-9).floor() as usize).max(1);
+        let cut: Vec<_> = (0..count)
+            .map(|k| {
+                let a = from_s + k as f64 * length_s;
+                let b = if k + 1 == count { to_s } else { a + length_s };
+                (a, b, stats(trace, a, b), stats(twin, a, b))
+            })
+            .collect();
+        if count == 1 || cut.iter().all(|w| enough(&w.2) && enough(&w.3)) {
+            return cut;
+        }
+        samples *= 2;
+    }
 }
 
 /// Time from `start_s` until the 5-sample moving average stays within `half_width` of
@@ -139,9 +334,10 @@ pub fn compare(
     twin: &BTreeMap<Quantity, Series>,
     tolerance: &Tolerance,
 ) -> Comparison {
-    let cuts = trace.segments();
-    let mut segments = Vec::with_capacity(cuts.len());
-    for (index, (start_s, end_s)) in cuts.iter().copied().enumerate() {
+    let pieces = pieces(trace, tolerance);
+    let mut segments: Vec<Segment> = Vec::new();
+    for piece in pieces.iter().filter(|p| p.kind == Piece::HOLD) {
+        let (index, start_s, end_s) = (piece.segments.0, piece.start_s, piece.end_s);
         let (speed, load) = trace.setting_at(start_s);
         let mut channels = BTreeMap::new();
         for q in Quantity::ALL {
@@ -159,7 +355,7 @@ pub fn compare(
                 (Some(a), Some(b)) => {
                     let error = b.mean - a.mean;
                     let rel = (a.mean != 0.0).then(|| error / a.mean.abs());
-                    let band_value = spec.map(|t| band(t, a, b));
+                    let band_value = spec.map(|t| band(t, a.mean, a.sem, b.sem));
                     (
                         Some(error),
                         rel,
@@ -169,9 +365,11 @@ pub fn compare(
                 }
                 _ => (None, None, None, None),
             };
+            // The step's start: the hold before, where it was judged as a hold.
             let previous = segments
                 .last()
-                .and_then(|p: &Segment| p.channels.get(q.key()));
+                .filter(|p| p.index + 1 == index)
+                .and_then(|p| p.channels.get(q.key()));
             let settle = |s: &Series, before: Option<HoldStats>| {
                 let before = before?;
                 let (t, v) = window(s, start_s, end_s);
@@ -208,11 +406,62 @@ pub fn compare(
         });
     }
 
+    let mut windows: BTreeMap<&'static str, Vec<Window>> = BTreeMap::new();
+    for piece in pieces.iter().filter(|p| p.kind == Piece::RAMP) {
+        for q in Quantity::ALL {
+            let (Some(trace_series), Some(twin_series)) = (trace.series.get(&q), twin.get(&q))
+            else {
+                continue;
+            };
+            let from_s = (piece.start_s + tolerance.settle_s(q)).min(piece.end_s);
+            let spec = tolerance.channels.get(&q);
+            let rows = windows.entry(q.key()).or_default();
+            for (start_s, end_s, a, b) in windows_of(
+                trace_series,
+                twin_series,
+                (from_s, piece.end_s),
+                trace.sample_period_s,
+                tolerance.window_effective_samples,
+            ) {
+                let (error, relative_error, band_value, pass) = match (a, b) {
+                    (Some(a), Some(b)) => {
+                        let error = b.mean - a.mean;
+                        let judged = a.effective_samples >= tolerance.window_effective_samples
+                            && b.effective_samples >= tolerance.window_effective_samples;
+                        let band_value = spec
+                            .filter(|_| judged)
+                            .map(|t| band(t, a.mean, a.sem, b.sem));
+                        (
+                            Some(error),
+                            (a.mean != 0.0).then(|| error / a.mean.abs()),
+                            band_value,
+                            band_value.map(|w| error.abs() <= w),
+                        )
+                    }
+                    _ => (None, None, None, None),
+                };
+                rows.push(Window {
+                    index: rows.len(),
+                    piece: piece.index,
+                    start_s,
+                    end_s,
+                    trace: a,
+                    twin: b,
+                    error,
+                    relative_error,
+                    band: band_value,
+                    pass,
+                });
+            }
+        }
+    }
+
     let mut verdicts = BTreeMap::new();
     for q in Quantity::ALL {
         let (Some(a), Some(b)) = (trace.series.get(&q), twin.get(&q)) else {
             continue;
         };
+        let channel_windows = windows.get(q.key()).map_or(&[][..], Vec::as_slice);
         let rows: Vec<(usize, &SegmentChannel)> = segments
             .iter()
             .filter_map(|s| s.channels.get(q.key()).map(|c| (s.index, c)))
@@ -222,19 +471,36 @@ pub fn compare(
             .filter(|(_, c)| c.pass == Some(false))
             .map(|(i, _)| *i)
             .collect();
-        let judged =
-            tolerance.channels.contains_key(&q) && rows.iter().any(|(_, c)| c.pass.is_some());
-        let max_of = |f: fn(&SegmentChannel) -> Option<f64>| {
+        let failed_windows: Vec<usize> = channel_windows
+            .iter()
+            .filter(|w| w.pass == Some(false))
+            .map(|w| w.index)
+            .collect();
+        let judged = tolerance.channels.contains_key(&q)
+            && (rows.iter().any(|(_, c)| c.pass.is_some())
+                || channel_windows.iter().any(|w| w.pass.is_some()));
+        let max_of = |hold: fn(&SegmentChannel) -> Option<f64>, win: fn(&Window) -> Option<f64>| {
             rows.iter()
-                .filter_map(|(_, c)| f(c))
+                .filter_map(|(_, c)| hold(c))
+                .chain(channel_windows.iter().filter_map(win))
                 .map(f64::abs)
                 .reduce(f64::max)
         };
+        let mut comparisons = Vec::new();
+        if !rows.is_empty() {
+            comparisons.push("holds");
+        }
+        if !channel_windows.is_empty() {
+            comparisons.push("windows");
+        }
         verdicts.insert(
             q.key(),
             ChannelVerdict {
                 unit: q.unit(),
-                verdict: match (judged, failed_segments.is_empty()) {
+                verdict: match (
+                    judged,
+                    failed_segments.is_empty() && failed_windows.is_empty(),
+                ) {
                     (false, _) => "not judged",
                     (true, true) => "pass",
                     (true, false) => "fail",
@@ -246,12 +512,14 @@ pub fn compare(
                         .zip(&b.time_s)
                         .all(|(x, y)| (x - y).abs() < 1e-9),
                 failed_segments,
-                max_abs_error: max_of(|c| c.error),
-                max_relative_error: max_of(|c| c.relative_error),
+                comparisons,
+                failed_windows,
+                max_abs_error: max_of(|c| c.error, |w| w.error),
+                max_relative_error: max_of(|c| c.relative_error, |w| w.relative_error),
             },
         );
     }
-    let followed_inputs = followed(&segments);
+    let followed_inputs = followed(&segments) && ramps_followed(trace, twin, &pieces);
     let judged: Vec<&ChannelVerdict> = verdicts
         .values()
         .filter(|v| v.verdict != "not judged")
@@ -262,7 +530,9 @@ pub fn compare(
         "fail"
     };
     Comparison {
+        pieces,
         segments,
+        windows,
         channels: verdicts,
         followed_inputs,
         verdict,
@@ -295,6 +565,32 @@ fn followed(segments: &[Segment]) -> bool {
             _ => true,
         });
     speeds_held && loads_followed
+}
+
+/// In a ramp the twin's trough speed is the speed setting in every sample that lies wholly
+/// in one hold segment (a sample across a change is a mean of two settings).
+fn ramps_followed(trace: &Trace, twin: &BTreeMap<Quantity, Series>, pieces: &[Piece]) -> bool {
+    let Some(speed) = twin.get(&Quantity::TroughSpeed) else {
+        return true;
+    };
+    let holds = trace.holds();
+    let half = 0.5 * trace.sample_period_s;
+    let ramp_holds = pieces
+        .iter()
+        .filter(|p| p.kind == Piece::RAMP)
+        .flat_map(|p| &holds[p.segments.0..=p.segments.1]);
+    ramp_holds.into_iter().all(|(start_s, end_s, (set, _))| {
+        let first = speed
+            .time_s
+            .partition_point(|t| *t < start_s + half - 1e-12);
+        let end = speed.time_s.partition_point(|t| *t <= end_s - half + 1e-12);
+        let Some(set) = set else {
+            return true;
+        };
+        speed.value[first..end.max(first)]
+            .iter()
+            .all(|got| (got - set).abs() <= 1e-9 * set.abs().max(1.0))
+    })
 }
 
 #[cfg(test)]

@@ -336,8 +336,9 @@ fn driven_by(
 }
 
 /// A comparison that judged no channel, when that is the inputs' doing (exit 2): the spec's
-/// channels have too few trace samples in every hold after settling, or the judged log
-/// (`--compare-log`) has too few. A live twin that sent too little is a failure instead.
+/// channels have too few trace samples in every hold after settling and too few effective
+/// samples in every window, or the judged log (`--compare-log`) has too few. A live twin that
+/// sent too little is a failure instead.
 fn nothing_to_judge(
     comparison: &Comparison,
     tolerance: &Tolerance,
@@ -350,26 +351,37 @@ fn nothing_to_judge(
     {
         return Ok(());
     }
-    let has = |side: fn(&compare::SegmentChannel) -> bool| {
+    let enough = |w: Option<compare::WindowStats>| {
+        w.is_some_and(|w| w.effective_samples >= tolerance.window_effective_samples)
+    };
+    let has = |hold: fn(&compare::SegmentChannel) -> bool,
+               window: &dyn Fn(&compare::Window) -> bool| {
         tolerance.channels.keys().any(|q| {
             comparison
                 .segments
                 .iter()
                 .filter_map(|s| s.channels.get(q.key()))
-                .any(side)
+                .any(hold)
+                || comparison
+                    .windows
+                    .get(q.key())
+                    .is_some_and(|ws| ws.iter().any(window))
         })
     };
-    if !has(|c| c.trace.is_some()) {
+    if !has(|c| c.trace.is_some(), &|w| enough(w.trace)) {
         return Err(BridgeError::Usage(format!(
-            "nothing to judge: no channel that the tolerance ({}) lists has two trace samples in any hold after its settle_s",
-            tolerance.source
+            "nothing to judge: no channel that the tolerance ({}) lists has two trace samples in any hold after its settle_s, nor {} effective trace samples in the span of any ramp (window_effective_samples)",
+            tolerance.source,
+            twin::number(tolerance.window_effective_samples)
         )));
     }
     match compare_log {
-        Some(log) if !has(|c| c.twin.is_some()) => Err(BridgeError::Usage(format!(
-            "--compare-log {}: nothing to judge: it has fewer than two samples in every hold of the trace on the channels the tolerance lists",
-            log.display()
-        ))),
+        Some(log) if !has(|c| c.twin.is_some(), &|w| enough(w.twin)) => {
+            Err(BridgeError::Usage(format!(
+                "--compare-log {}: nothing to judge: it has fewer than two samples in every hold of the trace, and too few effective samples in every ramp, on the channels the tolerance lists",
+                log.display()
+            )))
+        }
         _ => Ok(()),
     }
 }
@@ -440,11 +452,21 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
         };
     let inputs = setpoint_plan(&trace, start_time_s, conditioning_s);
     let duration_s = conditioning_s + (trace.end_s - trace.start_s);
+    let pieces = compare::pieces(&trace, &tolerance);
+    let ramps = pieces
+        .iter()
+        .filter(|p| p.kind == compare::Piece::RAMP)
+        .count();
     note(&format!(
-        "sheartwin hil: trace {} ({}, {} holds, {:.3} s), scene `{}` from {scene_source}, tier {tier}, conditioning {conditioning_s} s, tolerance {}",
+        "sheartwin hil: trace {} ({}, {} holds{}, {:.3} s), scene `{}` from {scene_source}, tier {tier}, conditioning {conditioning_s} s, tolerance {}",
         args.trace.display(),
         if trace.is_run_log { "a run log" } else { "imported" },
-        trace.segments().len(),
+        pieces.len() - ramps,
+        match ramps {
+            0 => String::new(),
+            1 => " and a ramp judged in windows".into(),
+            n => format!(" and {n} ramps judged in windows"),
+        },
         trace.end_s - trace.start_s,
         scene.name,
         tolerance.source
@@ -527,6 +549,18 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
     Ok(report)
 }
 
+/// Where a channel failed: `segments [..]`, `windows [..]` or both.
+fn failed_where(v: &compare::ChannelVerdict) -> String {
+    let mut parts = Vec::new();
+    if !v.failed_segments.is_empty() {
+        parts.push(format!("segments {:?}", v.failed_segments));
+    }
+    if !v.failed_windows.is_empty() {
+        parts.push(format!("windows {:?}", v.failed_windows));
+    }
+    parts.join(", ")
+}
+
 impl Report {
     /// The failed verdict as an error (exit status 1), or `None` when the run passed.
     pub fn verdict_error(&self) -> Option<BridgeError> {
@@ -538,7 +572,7 @@ impl Report {
             .channels
             .iter()
             .filter(|(_, v)| v.verdict == "fail")
-            .map(|(k, v)| format!("{k} (segments {:?})", v.failed_segments))
+            .map(|(k, v)| format!("{k} ({})", failed_where(v)))
             .collect();
         Some(BridgeError::Verdict(if failed.is_empty() {
             "hil: FAIL: no channel could be judged".into()
@@ -560,13 +594,18 @@ impl Report {
                 _ => "no data".into(),
             };
             let exact = if v.exact { ", exact" } else { "" };
-            let failed = if v.failed_segments.is_empty() {
-                String::new()
+            let failed = if v.verdict == "fail" {
+                format!(", failed in {}", failed_where(v))
             } else {
-                format!(", failed in segments {:?}", v.failed_segments)
+                String::new()
+            };
+            let compared = if v.comparisons.iter().any(|c| *c != "holds") {
+                format!(" (by {})", v.comparisons.join(" and "))
+            } else {
+                String::new()
             };
             lines.push(format!(
-                "  {key:<24} {:<10} {worst}{exact}{failed}",
+                "  {key:<24} {:<10} {worst}{exact}{compared}{failed}",
                 v.verdict
             ));
         }

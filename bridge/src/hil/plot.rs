@@ -1,5 +1,5 @@
 //! The `hil` figure: for every compared channel, trace and twin against trace time, the
-//! tolerance band of each hold shaded around the trace's hold mean.
+//! tolerance band of each hold (and each window of a ramp) shaded around the trace's mean.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -78,6 +78,17 @@ pub fn draw(
                 let from = c.compared_from_s.min(s.end_s);
                 Some((from, s.end_s, (m - w) * scale, (m + w) * scale))
             })
+            .chain(
+                comparison
+                    .windows
+                    .get(q.key())
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|win| {
+                        let (m, w) = (win.trace?.mean, win.band?);
+                        Some((win.start_s, win.end_s, (m - w) * scale, (m + w) * scale))
+                    }),
+            )
             .collect();
         let values = a
             .iter()

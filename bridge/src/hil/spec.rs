@@ -11,6 +11,16 @@
 //! ```
 //! The band of a hold is `max(band_abs, band_rel |trace mean|) + spread_k sqrt(sem_trace^2 +
 //! sem_twin^2)`. A channel the spec does not list is reported but not judged.
+//!
+//! Inputs that do not hold (a ramp, a sweep: a setpoint every sample or few) are judged in
+//! windows instead; three optional top-level fields say how:
+//! ```toml
+//! judge = "auto"                  # "auto": holds where the inputs hold, windows where they
+//!                                 # ramp; "holds": every hold; "windows": the whole trace
+//! min_hold_samples = 10           # auto: a hold of fewer trace samples is part of a ramp
+//! window_effective_samples = 10   # each window holds at least this many effective samples
+//! ```
+//! A window's band is a hold's, of the window's means and standard errors.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -32,11 +42,37 @@ pub struct ChannelTolerance {
     pub settle_s: Option<f64>,
 }
 
+/// How the trace is cut for judging.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Judge {
+    /// Holds where the inputs hold, windows where they ramp.
+    #[default]
+    Auto,
+    /// Every hold as a hold (a hold too short after settling is not judged).
+    Holds,
+    /// The whole trace in windows, whatever its inputs.
+    Windows,
+}
+
+/// `min_hold_samples` by default: a hold of 10 samples still has a few effective samples
+/// after a few samples of settling; shorter ones are a ramp's steps.
+pub const DEFAULT_MIN_HOLD_SAMPLES: usize = 10;
+
+/// `window_effective_samples` by default: with 10 effective samples a standard error is
+/// itself known to about 25 % (1 / sqrt(2 (n - 1))); fewer make the band's spread term a
+/// guess, more make the windows long against a ramp.
+pub const DEFAULT_WINDOW_EFFECTIVE_SAMPLES: f64 = 10.0;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SpecFile {
     #[serde(default)]
     settle_s: f64,
+    #[serde(default)]
+    judge: Judge,
+    min_hold_samples: Option<usize>,
+    window_effective_samples: Option<f64>,
     #[serde(default)]
     channels: BTreeMap<String, ChannelTolerance>,
 }
@@ -46,6 +82,9 @@ pub struct Tolerance {
     /// Where it came from: a file, or the default.
     pub source: String,
     pub settle_s: f64,
+    pub judge: Judge,
+    pub min_hold_samples: usize,
+    pub window_effective_samples: f64,
     pub channels: BTreeMap<Quantity, ChannelTolerance>,
 }
 
@@ -62,6 +101,9 @@ impl Tolerance {
         Tolerance {
             source: "default: within 3 combined standard errors".into(),
             settle_s: 0.0,
+            judge: Judge::Auto,
+            min_hold_samples: DEFAULT_MIN_HOLD_SAMPLES,
+            window_effective_samples: DEFAULT_WINDOW_EFFECTIVE_SAMPLES,
             channels: Quantity::ALL.into_iter().map(|q| (q, t)).collect(),
         }
     }
@@ -90,6 +132,20 @@ impl Tolerance {
             }
         };
         let settle_s = seconds("settle_s", spec.settle_s)?;
+        let min_hold_samples = spec.min_hold_samples.unwrap_or(DEFAULT_MIN_HOLD_SAMPLES);
+        if min_hold_samples < 2 {
+            return Err(format!(
+                "min_hold_samples = {min_hold_samples}: must be at least 2 (a hold's mean and spread need two samples)"
+            ));
+        }
+        let window_effective_samples = spec
+            .window_effective_samples
+            .unwrap_or(DEFAULT_WINDOW_EFFECTIVE_SAMPLES);
+        if !(window_effective_samples.is_finite() && window_effective_samples >= 2.0) {
+            return Err(format!(
+                "window_effective_samples = {window_effective_samples}: must be at least 2 (a standard error needs two independent samples)"
+            ));
+        }
         let mut channels = BTreeMap::new();
         for (key, t) in spec.channels {
             let q = Quantity::from_key(&key).ok_or_else(|| {
@@ -123,6 +179,9 @@ impl Tolerance {
         Ok(Tolerance {
             source: source.to_string(),
             settle_s,
+            judge: spec.judge,
+            min_hold_samples,
+            window_effective_samples,
             channels,
         })
     }
@@ -158,6 +217,31 @@ mod tests {
         let e = Tolerance::parse("[channels.film_thickness_m]\nband_rel = -1\n", "x").unwrap_err();
         assert!(e.contains("band_rel"), "{e}");
         assert!(Tolerance::parse("settle = 1\n", "x").is_err());
+        // The window fields: defaults, and bad values named.
+        assert_eq!(t.judge, Judge::Auto);
+        assert_eq!(t.min_hold_samples, DEFAULT_MIN_HOLD_SAMPLES);
+        assert_eq!(t.window_effective_samples, DEFAULT_WINDOW_EFFECTIVE_SAMPLES);
+        let channel = "[channels.film_thickness_m]\nband_rel = 0.05\n";
+        let t = Tolerance::parse(
+            &format!("judge = \"windows\"\nwindow_effective_samples = 20\n{channel}"),
+            "x",
+        )
+        .unwrap();
+        assert_eq!(
+            (t.judge, t.window_effective_samples),
+            (Judge::Windows, 20.0)
+        );
+        for (bad, field) in [
+            ("judge = \"ramps\"\n", "judge"),
+            ("min_hold_samples = 1\n", "min_hold_samples"),
+            (
+                "window_effective_samples = 0.5\n",
+                "window_effective_samples",
+            ),
+        ] {
+            let e = Tolerance::parse(&format!("{bad}{channel}"), "x").unwrap_err();
+            assert!(e.contains(field), "{bad}: {e}");
+        }
         // An empty spec would judge nothing and fail every run.
         for empty in ["", "settle_s = 0.01\n", "[channels]\n"] {
             let e = Tolerance::parse(empty, "x").unwrap_err();

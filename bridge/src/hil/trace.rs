@@ -269,6 +269,19 @@ impl Trace {
             }
         }
         inputs.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+        // In time order, as the comparison looks samples up by time.
+        for s in series.values_mut() {
+            if !s.time_s.is_sorted() {
+                let mut pairs: Vec<(f64, f64)> = s
+                    .time_s
+                    .iter()
+                    .copied()
+                    .zip(s.value.iter().copied())
+                    .collect();
+                pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+                (s.time_s, s.value) = pairs.into_iter().unzip();
+            }
+        }
         let trough = series.get(&Quantity::TroughSpeed).ok_or_else(|| {
             bad(
                 path,
@@ -352,24 +365,45 @@ impl Trace {
         (speed, load)
     }
 
-    /// The hold segments: the trace span cut at every input that changes the setting.
-    pub fn segments(&self) -> Vec<(f64, f64)> {
-        let mut cuts = vec![self.start_s];
+    /// The hold segments: the trace span cut at every input that changes the setting; start,
+    /// end and setting (speed m/s, load Pa) of each. One pass over the inputs, so that a ramp's thousands of inputs cost no more than a read.
+    pub fn holds(&self) -> Vec<(f64, f64, (Option<f64>, Option<f64>))> {
         let mut current = self.setting_at(self.start_s);
-        for i in &self.inputs {
-            if i.time_s <= self.start_s + 1e-12 || i.time_s >= self.end_s {
+        let mut cuts = vec![(self.start_s, current)];
+        let mut setting = (self.initial.map(|s| s.0), self.initial.map(|s| s.1));
+        for (k, i) in self.inputs.iter().enumerate() {
+            match i.kind {
+                SetpointKind::Speed => setting.0 = Some(i.value),
+                SetpointKind::Load => setting.1 = Some(i.value),
+            }
+            // The inputs at one time take effect together.
+            let more_now = self
+                .inputs
+                .get(k + 1)
+                .is_some_and(|n| n.time_s <= i.time_s + 1e-12);
+            if more_now || i.time_s <= self.start_s + 1e-12 || i.time_s >= self.end_s {
                 continue;
             }
-            let next = self.setting_at(i.time_s);
-            if next != current {
-                if i.time_s > *cuts.last().unwrap_or(&self.start_s) + 1e-12 {
-                    cuts.push(i.time_s);
+            if setting != current {
+                let last = cuts.last().map_or(self.start_s, |c| c.0);
+                if i.time_s > last + 1e-12 {
+                    cuts.push((i.time_s, setting));
+                } else if let Some(c) = cuts.last_mut() {
+                    c.1 = setting;
                 }
-                current = next;
+                current = setting;
             }
         }
-        cuts.push(self.end_s);
-        cuts.windows(2).map(|w| (w[0], w[1])).collect()
+        let ends: Vec<f64> = cuts
+            .iter()
+            .skip(1)
+            .map(|c| c.0)
+            .chain([self.end_s])
+            .collect();
+        cuts.iter()
+            .zip(ends)
+            .map(|((start, setting), end)| (*start, end, *setting))
+            .collect()
     }
 }
 
