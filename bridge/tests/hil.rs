@@ -510,3 +510,236 @@ fn bad_input_is_refused_before_any_dds() {
     assert!(stderr(&o).contains("cell.length_m"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run log of the surrogate tier on the small scene (thousands of times real time, with the
+/// particle twin's noise) driven by `speed_at` (m/s at each sample's start, sent then, as a
+/// controller would): its setpoints and samples. No DDS: the engine runs here, and the log is
+/// written as the node writes one (each setpoint at the sim time it takes effect).
+fn surrogate_run(
+    duration_s: f64,
+    speed_at: impl Fn(f64) -> f64,
+) -> (twin::Scene, Vec<(f64, f64)>, Vec<twin::DaqSample>) {
+    let scene =
+        bridge::scene_file::load_scene(Some(&root().join("scenes/small.toml")), &[]).unwrap();
+    let tier = bridge::tiers::TierArgs {
+        tier: Some(bridge::tiers::TierName::Surrogate),
+        calibration: None,
+    };
+    let (mut engine, _) = tier
+        .engine(&scene, bridge::tiers::TierName::Surrogate, None)
+        .unwrap();
+    let sample_s = scene.measure.sample_s;
+    let count = (duration_s / sample_s).round() as usize;
+    let (mut setpoints, mut samples) = (Vec::new(), Vec::new());
+    for k in 0..count {
+        let t = k as f64 * sample_s;
+        let speed = speed_at(t);
+        if setpoints.last().is_none_or(|(_, v)| *v != speed) {
+            engine.apply(twin::SetpointKind::Speed, speed).unwrap();
+            setpoints.push((t, speed));
+        }
+        samples.push(loop {
+            if let Some(s) = engine.step() {
+                break s;
+            }
+        });
+    }
+    (scene, setpoints, samples)
+}
+
+fn write_run_log(
+    path: &Path,
+    scene: &twin::Scene,
+    setpoints: &[(f64, f64)],
+    samples: &[twin::DaqSample],
+) {
+    use bridge::mcap_log::{sim_log_time_ns, McapLog, RunInfo};
+    let info = RunInfo::new(scene, "fast", msgs::channels::DEFAULT_NAMESPACE, true).unwrap();
+    let mut log = McapLog::create(path, &info).unwrap();
+    let geometry = bridge::wire::WireGeometry::from_scene(scene);
+    let mut pending = setpoints.iter().peekable();
+    for s in samples {
+        while let Some((t, v)) = pending.next_if(|(t, _)| *t < s.time_s) {
+            let (id, message) = bridge::wire::setpoint_message(&twin::Setpoint {
+                kind: twin::SetpointKind::Speed,
+                value: *v,
+                stamp_ns: (t * 1e9).round() as i64,
+            });
+            log.write_raw(id, sim_log_time_ns(*t), 0, &message.to_cdr().unwrap())
+                .unwrap();
+        }
+        log.write_daq(&bridge::wire::daq_messages(s, &geometry), 0)
+            .unwrap();
+    }
+    log.finish().unwrap();
+}
+
+/// `hil --trace TRACE --compare-log TWIN`, its report and its output.
+fn judge(dir: &Path, trace: &Path, twin: &Path, extra: &[&str]) -> (Output, Value) {
+    let r = dir.join("report.json");
+    let _ = std::fs::remove_file(&r);
+    let mut args = vec![
+        "hil",
+        "--trace",
+        s(trace),
+        "--compare-log",
+        s(twin),
+        "--report",
+        s(&r),
+    ];
+    args.extend(extra);
+    let o = sheartwin(&args, 0);
+    let report = r.exists().then(|| report(&r)).unwrap_or(Value::Null);
+    (o, report)
+}
+
+/// A hold, a speed ramp with a new setpoint every sample, and a hold (issue 14): judged piece
+/// by piece, the holds as holds and the ramp in windows. The twin's own run log against itself
+/// is exact; its copy with the film 5 % thicker in one window of the ramp fails on the film in
+/// that window only. No DDS: the run logs are written here and judged with --compare-log.
+#[test]
+fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
+    let dir = scratch("ramp");
+    let speed = |t: f64| 1.4 + 1.4 * ((t - 0.1) / 0.5).clamp(0.0, 1.0);
+    let (scene, setpoints, samples) = surrogate_run(0.7, speed);
+    let log = dir.join("ramp.mcap");
+    write_run_log(&log, &scene, &setpoints, &samples);
+
+    let (o, r) = judge(&dir, &log, &log, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("2 holds and a ramp judged in windows"),
+        "{}",
+        stderr(&o)
+    );
+    let kinds: Vec<&str> = r["pieces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["hold", "ramp", "hold"]);
+    assert_eq!(r["pieces"][1]["varies"], serde_json::json!(["speed"]));
+    assert_eq!(r["segments"].as_array().unwrap().len(), 2);
+    assert_eq!(r["followed_inputs"], true);
+    for c in CHANNELS {
+        let v = &r["channels"][c];
+        assert_eq!(v["verdict"], "pass", "{c}: {v}");
+        assert_eq!(v["exact"], true, "{c}");
+        assert_eq!(
+            v["comparisons"],
+            serde_json::json!(["holds", "windows"]),
+            "{c}"
+        );
+        let windows = r["windows"][c].as_array().unwrap();
+        // Every window judged: each has its effective samples (10 by default) on both sides.
+        assert!(windows.len() >= 2, "{c}: {windows:?}");
+        for w in windows {
+            assert_eq!(w["pass"], true, "{c}: {w}");
+            assert!(
+                w["trace"]["effective_samples"].as_f64().unwrap() >= 10.0,
+                "{c}: {w}"
+            );
+        }
+    }
+
+    // The film 5 % thicker in the ramp's second window.
+    let film = &r["windows"]["film_thickness_m"][1];
+    let (from_s, to_s) = (
+        film["start_s"].as_f64().unwrap(),
+        film["end_s"].as_f64().unwrap(),
+    );
+    let half = 0.5 * scene.measure.sample_s;
+    let perturbed: Vec<twin::DaqSample> = samples
+        .iter()
+        .map(|s| {
+            let mut s = s.clone();
+            let centre = s.time_s - half;
+            if centre >= from_s && centre < to_s {
+                s.film_thickness_m *= 1.05;
+            }
+            s
+        })
+        .collect();
+    let perturbed_log = dir.join("perturbed.mcap");
+    write_run_log(&perturbed_log, &scene, &setpoints, &perturbed);
+    let (o, r) = judge(&dir, &perturbed_log, &log, &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("hil: FAIL: film_thickness_m (windows [1])"),
+        "{}",
+        stderr(&o)
+    );
+    for c in CHANNELS {
+        let expected = if c == "film_thickness_m" {
+            "fail"
+        } else {
+            "pass"
+        };
+        assert_eq!(r["channels"][c]["verdict"], expected, "{c}");
+    }
+    assert_eq!(
+        r["channels"]["film_thickness_m"]["failed_segments"],
+        serde_json::json!([])
+    );
+    // The windows are those of the unperturbed run: the step into and out of the thicker
+    // film, in no window, does not lengthen them.
+    let windows = r["windows"]["film_thickness_m"].as_array().unwrap();
+    assert_eq!(
+        (windows[1]["start_s"].as_f64(), windows[1]["end_s"].as_f64()),
+        (Some(from_s), Some(to_s))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A sine sweep of the speed (2 to 8 Hz): no hold at all, so the whole trace is one ramp;
+/// its self-comparison is exact. A spec asking more effective samples than the trace has
+/// judges nothing, and a spec with an unknown way of judging is refused: bad input (exit 2).
+#[test]
+fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
+    let dir = scratch("sweep");
+    let sweep = |t: f64| {
+        let phase = 2.0 * std::f64::consts::PI * (2.0 * t + 0.5 * 12.0 * t * t);
+        2.1 + 0.6 * phase.sin()
+    };
+    let (scene, setpoints, samples) = surrogate_run(0.5, sweep);
+    let log = dir.join("sweep.mcap");
+    write_run_log(&log, &scene, &setpoints, &samples);
+    let (o, r) = judge(&dir, &log, &log, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(r["pieces"].as_array().unwrap().len(), 1, "{}", r["pieces"]);
+    assert_eq!(r["segments"], serde_json::json!([]));
+    // The trough speed follows the sweep without noise: its deviations from each window's
+    // line are the sine's curvature, correlated over the whole sweep, so it is not judged
+    // in windows (it is the input, and followed_inputs checks it sample by sample).
+    assert_eq!(r["followed_inputs"], true);
+    for c in CHANNELS {
+        let v = &r["channels"][c];
+        let expected = if c == "trough_speed_m_s" {
+            "not judged"
+        } else {
+            "pass"
+        };
+        assert_eq!(v["verdict"], expected, "{c}: {v}");
+        assert_eq!(v["exact"], true, "{c}");
+        assert_eq!(v["comparisons"], serde_json::json!(["windows"]), "{c}");
+    }
+    let windows = r["windows"]["lid_shear_stress_pa"].as_array().unwrap();
+    assert!(windows.len() >= 10, "{windows:?}");
+    let spec = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(
+            &p,
+            format!("{text}[channels.film_thickness_m]\nband_rel = 0.01\n"),
+        )
+        .unwrap();
+        p
+    };
+    let greedy = spec("greedy.toml", "window_effective_samples = 100000\n");
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&greedy)]);
+    common::assert_refused(&o, &["nothing to judge", "100000 effective trace samples"]);
+    let unknown = spec("unknown.toml", "judge = \"ramps\"\n");
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&unknown)]);
+    common::assert_refused(&o, &["unknown.toml", "judge"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

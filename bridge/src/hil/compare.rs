@@ -99,43 +99,51 @@ pub struct WindowStats {
     pub mean: f64,
     /// Standard deviation about the window's least-squares line: the noise, not the ramp.
     pub sd: f64,
-    /// From the integrated autocorrelation time of those deviations
-    /// (`twin::measure::BlockStats`).
+    /// Samples over twice the integrated autocorrelation time of those deviations, the
+    /// median of the piece's windows' (see [`windows_of`]).
     pub effective_samples: f64,
     /// Standard error of the mean: sd / sqrt(effective samples).
     pub sem: f64,
 }
 
+/// A window's samples about their least-squares line: mean, deviations, and the
+/// integrated autocorrelation time of the deviations in samples (`twin::measure::BlockStats`).
+fn about_line(times: &[f64], values: &[f64]) -> Option<(f64, Vec<f64>, f64)> {
+    let n = values.len();
+    if n < 3 {
+        return None;
+    }
+    let mean = BlockStats::of(values).mean;
+    let time_mean = times.iter().sum::<f64>() / n as f64;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (t, v) in times.iter().zip(values) {
+        sxy += (t - time_mean) * (v - mean);
+        sxx += (t - time_mean).powi(2);
+    }
+    let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    let deviations: Vec<f64> = times
+        .iter()
+        .zip(values)
+        .map(|(t, v)| v - mean - slope * (t - time_mean))
+        .collect();
+    let tau = n as f64 / (2.0 * BlockStats::of(&deviations).effective_blocks);
+    Some((mean, deviations, tau))
+}
+
 impl WindowStats {
-    /// Of three samples or more (a line and a spread about it).
-    pub fn of(times: &[f64], values: &[f64]) -> Option<WindowStats> {
-        let n = values.len();
-        if n < 3 {
-            return None;
-        }
-        let mean = BlockStats::of(values).mean;
-        let time_mean = times.iter().sum::<f64>() / n as f64;
-        let (mut sxy, mut sxx) = (0.0, 0.0);
-        for (t, v) in times.iter().zip(values) {
-            sxy += (t - time_mean) * (v - mean);
-            sxx += (t - time_mean).powi(2);
-        }
-        let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
-        let deviations: Vec<f64> = times
-            .iter()
-            .zip(values)
-            .map(|(t, v)| v - mean - slope * (t - time_mean))
-            .collect();
-        let noise = BlockStats::of(&deviations);
+    /// Of a window about its line, with the autocorrelation time `tau_samples`.
+    fn of(mean: f64, deviations: &[f64], tau_samples: f64) -> WindowStats {
+        let n = deviations.len();
         // Two degrees of freedom went into the line.
         let sd = (deviations.iter().map(|d| d * d).sum::<f64>() / (n - 2) as f64).sqrt();
-        Some(WindowStats {
+        let effective_samples = (n as f64 / (2.0 * tau_samples)).clamp(1.0, n as f64);
+        WindowStats {
             samples: n,
             mean,
             sd,
-            effective_samples: noise.effective_blocks,
-            sem: sd / noise.effective_blocks.sqrt(),
-        })
+            effective_samples,
+            sem: sd / effective_samples.sqrt(),
+        }
     }
 }
 
@@ -269,9 +277,12 @@ pub fn pieces(trace: &Trace, tolerance: &Tolerance) -> Vec<Piece> {
 }
 
 /// Consecutive windows over `[from_s, to_s)`, each long enough for `effective` effective
-/// samples of trace and twin: the shortest of `effective`, twice, four times ... samples
-/// (so shorter windows nest in longer ones) at which every window has them, else the whole
-/// span as one window. The last window takes the remainder.
+/// samples of trace and twin, the last taking the remainder. The autocorrelation time of
+/// each side is the median of its windows': one window's estimate is noisy, and a step or
+/// a drift within a few windows (what the comparison is there to find) is no noise, and
+/// must not lengthen every window until it is averaged away. The windows are lengthened
+/// until they hold `effective` of it; where even the whole span does not, it is one window,
+/// short of them.
 fn windows_of(
     trace: &Series,
     twin: &Series,
@@ -279,27 +290,45 @@ fn windows_of(
     sample_period_s: f64,
     effective: f64,
 ) -> Vec<(f64, f64, Option<WindowStats>, Option<WindowStats>)> {
-    let stats = |s: &Series, a: f64, b: f64| {
-        let (t, v) = window(s, a, b);
-        WindowStats::of(&t, &v)
-    };
-    let enough = |s: &Option<WindowStats>| s.is_some_and(|s| s.effective_samples >= effective);
     let span_s = to_s - from_s;
     let mut samples = (effective.ceil() as usize).max(3);
     loop {
         let length_s = samples as f64 * sample_period_s;
         let count = ((span_s / length_s + 1e-9).floor() as usize).max(1);
-        let cut: Vec<_> = (0..count)
+        let bounds: Vec<(f64, f64)> = (0..count)
             .map(|k| {
                 let a = from_s + k as f64 * length_s;
-                let b = if k + 1 == count { to_s } else { a + length_s };
-                (a, b, stats(trace, a, b), stats(twin, a, b))
+                (a, if k + 1 == count { to_s } else { a + length_s })
             })
             .collect();
-        if count == 1 || cut.iter().all(|w| enough(&w.2) && enough(&w.3)) {
-            return cut;
+        let side = |s: &Series| {
+            let fits: Vec<_> = bounds
+                .iter()
+                .map(|(a, b)| {
+                    let (t, v) = window(s, *a, *b);
+                    about_line(&t, &v)
+                })
+                .collect();
+            let mut taus: Vec<f64> = fits.iter().flatten().map(|f| f.2).collect();
+            taus.sort_by(f64::total_cmp);
+            let tau = taus.get(taus.len() / 2).copied().unwrap_or(0.5);
+            (fits, tau)
+        };
+        let (trace_fits, trace_tau) = side(trace);
+        let (twin_fits, twin_tau) = side(twin);
+        let needed = (effective * 2.0 * trace_tau.max(twin_tau)).ceil() as usize;
+        if needed <= samples || count == 1 {
+            let stats = |f: &Option<(f64, Vec<f64>, f64)>, tau: f64| {
+                f.as_ref()
+                    .map(|(mean, d, _)| WindowStats::of(*mean, d, tau))
+            };
+            return bounds
+                .iter()
+                .zip(trace_fits.iter().zip(&twin_fits))
+                .map(|((a, b), (x, y))| (*a, *b, stats(x, trace_tau), stats(y, twin_tau)))
+                .collect();
         }
-        samples *= 2;
+        samples = needed;
     }
 }
 
