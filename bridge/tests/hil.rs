@@ -600,8 +600,10 @@ fn judge(dir: &Path, trace: &Path, twin: &Path, extra: &[&str]) -> (Output, Valu
 #[test]
 fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
     let dir = scratch("ramp");
-    let speed = |t: f64| 1.4 + 1.4 * ((t - 0.1) / 0.5).clamp(0.0, 1.0);
-    let (scene, setpoints, samples) = surrogate_run(0.7, speed);
+    // Two seconds of ramp: the film's windows (about 0.11 s) come in blocks of four for
+    // its autocorrelation time, and the ramp holds four blocks.
+    let speed = |t: f64| 1.4 + 1.4 * ((t - 0.1) / 2.0).clamp(0.0, 1.0);
+    let (scene, setpoints, samples) = surrogate_run(2.2, speed);
     let log = dir.join("ramp.mcap");
     write_run_log(&log, &scene, &setpoints, &samples);
 
@@ -682,13 +684,22 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
         r["channels"]["film_thickness_m"]["failed_segments"],
         serde_json::json!([])
     );
-    // The windows are those of the unperturbed run: the step into and out of the thicker
-    // film, in no window, does not lengthen them.
+    // The perturbed trace's windows need not be the unperturbed run's (its film's deviations
+    // are correlated across the steps of the perturbation): a window clear of the perturbed
+    // span passes, one mostly in it fails.
     let windows = r["windows"]["film_thickness_m"].as_array().unwrap();
-    assert_eq!(
-        (windows[1]["start_s"].as_f64(), windows[1]["end_s"].as_f64()),
-        (Some(from_s), Some(to_s))
-    );
+    let mut failed = 0;
+    for w in windows {
+        let (a, b) = (w["start_s"].as_f64().unwrap(), w["end_s"].as_f64().unwrap());
+        let overlap_s = (b.min(to_s) - a.max(from_s)).max(0.0);
+        if overlap_s == 0.0 {
+            assert_eq!(w["pass"], true, "{w}");
+        } else if overlap_s > 0.5 * (b - a) {
+            assert_eq!(w["pass"], false, "{w}");
+        }
+        failed += usize::from(w["pass"] == false);
+    }
+    assert!((1..=2).contains(&failed), "{windows:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

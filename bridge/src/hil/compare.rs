@@ -99,8 +99,8 @@ pub struct WindowStats {
     pub mean: f64,
     /// Standard deviation about the window's least-squares line: the noise, not the ramp.
     pub sd: f64,
-    /// Samples over twice the integrated autocorrelation time of those deviations, the
-    /// median of the piece's windows' (see [`windows_of`]).
+    /// Samples over twice the integrated autocorrelation time of those deviations, as
+    /// estimated on blocks of four windows (see [`windows_of`]).
     pub effective_samples: f64,
     /// Standard error of the mean: sd / sqrt(effective samples).
     pub sem: f64,
@@ -277,12 +277,15 @@ pub fn pieces(trace: &Trace, tolerance: &Tolerance) -> Vec<Piece> {
 }
 
 /// Consecutive windows over `[from_s, to_s)`, each long enough for `effective` effective
-/// samples of trace and twin, the last taking the remainder. The autocorrelation time of
-/// each side is the median of its windows': one window's estimate is noisy, and a step or
-/// a drift within a few windows (what the comparison is there to find) is no noise, and
-/// must not lengthen every window until it is averaged away. The windows are lengthened
-/// until they hold `effective` of it; where even the whole span does not, it is one window,
-/// short of them.
+/// samples of trace and twin, the last taking the remainder; where even the whole span does
+/// not hold them, it is one window, short of them.
+///
+/// The autocorrelation time of each side is estimated on blocks four windows long (a
+/// window's own estimate is biased low where it is not many times the correlation time,
+/// which would overstate its effective samples), as the median of the blocks': a step or a
+/// drift within one (what the comparison is there to find) is no noise, and must not
+/// lengthen every window until it is averaged away. Windows are lengthened until they hold
+/// `effective` samples of that time.
 fn windows_of(
     trace: &Series,
     twin: &Series,
@@ -290,42 +293,51 @@ fn windows_of(
     sample_period_s: f64,
     effective: f64,
 ) -> Vec<(f64, f64, Option<WindowStats>, Option<WindowStats>)> {
+    const BLOCK_WINDOWS: usize = 4;
     let span_s = to_s - from_s;
-    let mut samples = (effective.ceil() as usize).max(3);
-    loop {
+    let cut = |samples: usize| -> Vec<(f64, f64)> {
         let length_s = samples as f64 * sample_period_s;
         let count = ((span_s / length_s + 1e-9).floor() as usize).max(1);
-        let bounds: Vec<(f64, f64)> = (0..count)
+        (0..count)
             .map(|k| {
                 let a = from_s + k as f64 * length_s;
                 (a, if k + 1 == count { to_s } else { a + length_s })
             })
+            .collect()
+    };
+    let fit = |s: &Series, (a, b): (f64, f64)| {
+        let (t, v) = window(s, a, b);
+        about_line(&t, &v)
+    };
+    let tau_of = |s: &Series, blocks: &[(f64, f64)]| {
+        let mut taus: Vec<f64> = blocks
+            .iter()
+            .filter_map(|b| fit(s, *b))
+            .map(|f| f.2)
             .collect();
-        let side = |s: &Series| {
-            let fits: Vec<_> = bounds
-                .iter()
-                .map(|(a, b)| {
-                    let (t, v) = window(s, *a, *b);
-                    about_line(&t, &v)
-                })
-                .collect();
-            let mut taus: Vec<f64> = fits.iter().flatten().map(|f| f.2).collect();
-            taus.sort_by(f64::total_cmp);
-            let tau = taus.get(taus.len() / 2).copied().unwrap_or(0.5);
-            (fits, tau)
-        };
-        let (trace_fits, trace_tau) = side(trace);
-        let (twin_fits, twin_tau) = side(twin);
+        taus.sort_by(f64::total_cmp);
+        taus.get(taus.len() / 2).copied().unwrap_or(0.5)
+    };
+    let mut samples = (effective.ceil() as usize).max(3);
+    loop {
+        let windows = cut(samples);
+        let blocks = cut(BLOCK_WINDOWS * samples);
+        let (trace_tau, twin_tau) = (tau_of(trace, &blocks), tau_of(twin, &blocks));
         let needed = (effective * 2.0 * trace_tau.max(twin_tau)).ceil() as usize;
-        if needed <= samples || count == 1 {
-            let stats = |f: &Option<(f64, Vec<f64>, f64)>, tau: f64| {
-                f.as_ref()
-                    .map(|(mean, d, _)| WindowStats::of(*mean, d, tau))
+        if needed <= samples || windows.len() == 1 {
+            let stats = |s: &Series, w: (f64, f64), tau: f64| {
+                fit(s, w).map(|(mean, d, _)| WindowStats::of(mean, &d, tau))
             };
-            return bounds
-                .iter()
-                .zip(trace_fits.iter().zip(&twin_fits))
-                .map(|((a, b), (x, y))| (*a, *b, stats(x, trace_tau), stats(y, twin_tau)))
+            return windows
+                .into_iter()
+                .map(|w| {
+                    (
+                        w.0,
+                        w.1,
+                        stats(trace, w, trace_tau),
+                        stats(twin, w, twin_tau),
+                    )
+                })
                 .collect();
         }
         samples = needed;
@@ -641,6 +653,58 @@ mod tests {
         let s = HoldStats::of(&slow).unwrap();
         assert!(s.sem > 5.0 * s.sd / 1000f64.sqrt(), "{s:?}");
         assert!(HoldStats::of(&[1.0]).is_none());
+    }
+
+    /// An AR(1) series (xorshift noise) of lag-one correlation `phi` on a ramp.
+    fn ramp_with_noise(samples: usize, phi: f64) -> Series {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut noise = 0.0;
+        let mut s = Series::default();
+        for k in 0..samples {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let uniform = (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+            noise = phi * noise + (1.0 - phi * phi).sqrt() * uniform;
+            let t = (k as f64 + 0.5) * 1e-3;
+            s.push(t, 10.0 + 100.0 * t + noise);
+        }
+        s
+    }
+
+    #[test]
+    fn windows_hold_their_effective_samples_of_white_and_of_correlated_noise() {
+        let lengths = |s: &Series| -> Vec<(usize, f64)> {
+            windows_of(s, s, (0.0, 2.0), 1e-3, 10.0)
+                .iter()
+                .map(|w| {
+                    let stats = w.2.unwrap();
+                    (stats.samples, stats.effective_samples)
+                })
+                .collect()
+        };
+        // White noise on the ramp: the shortest windows, 10 samples (the ramp is no noise).
+        let white = lengths(&ramp_with_noise(2000, 0.0));
+        assert!(white.len() >= 150, "{white:?}");
+        assert!(white.iter().all(|(_, e)| *e >= 10.0), "{white:?}");
+        // tau = (1 + phi) / (2 (1 - phi)) = 4.5 samples at phi 0.8: windows of about 90.
+        let correlated = lengths(&ramp_with_noise(2000, 0.8));
+        assert!(correlated.iter().all(|(_, e)| *e >= 10.0), "{correlated:?}");
+        assert!(
+            (10..=30).contains(&correlated.len()),
+            "{} windows: {correlated:?}",
+            correlated.len()
+        );
+        // Too short for them: one window, short of its effective samples (not judged).
+        let short = windows_of(
+            &ramp_with_noise(40, 0.95),
+            &ramp_with_noise(40, 0.95),
+            (0.0, 0.04),
+            1e-3,
+            10.0,
+        );
+        assert_eq!(short.len(), 1);
+        assert!(short[0].2.unwrap().effective_samples < 10.0, "{short:?}");
     }
 
     #[test]
