@@ -589,7 +589,7 @@ fn judge(dir: &Path, trace: &Path, twin: &Path, extra: &[&str]) -> (Output, Valu
     ];
     args.extend(extra);
     let o = sheartwin(&args, 0);
-    let report = r.exists().then(|| report(&r)).unwrap_or(Value::Null);
+    let report = if r.exists() { report(&r) } else { Value::Null };
     (o, report)
 }
 
@@ -655,7 +655,7 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
     let perturbed: Vec<twin::DaqSample> = samples
         .iter()
         .map(|s| {
-            let mut s = s.clone();
+            let mut s = *s;
             let centre = s.time_s - half;
             if centre >= from_s && centre < to_s {
                 s.film_thickness_m *= 1.05;

@@ -239,8 +239,9 @@ pub fn pieces(trace: &Trace, tolerance: &Tolerance) -> Vec<Piece> {
         end.saturating_sub(first)
     };
     let mut pieces: Vec<Piece> = Vec::new();
-    let mut first_setting = holds.first().map(|h| h.2);
-    for (i, (start_s, end_s, setting)) in holds.iter().copied().enumerate() {
+    let mut first_setting = holds.first().map(|h| h.setting);
+    for (i, hold) in holds.iter().enumerate() {
+        let (start_s, end_s, setting) = (hold.start_s, hold.end_s, hold.setting);
         let is_hold = match tolerance.judge {
             Judge::Holds => true,
             Judge::Windows => false,
@@ -620,12 +621,14 @@ fn ramps_followed(trace: &Trace, twin: &BTreeMap<Quantity, Series>, pieces: &[Pi
         .iter()
         .filter(|p| p.kind == Piece::RAMP)
         .flat_map(|p| &holds[p.segments.0..=p.segments.1]);
-    ramp_holds.into_iter().all(|(start_s, end_s, (set, _))| {
+    ramp_holds.into_iter().all(|hold| {
         let first = speed
             .time_s
-            .partition_point(|t| *t < start_s + half - 1e-12);
-        let end = speed.time_s.partition_point(|t| *t <= end_s - half + 1e-12);
-        let Some(set) = set else {
+            .partition_point(|t| *t < hold.start_s + half - 1e-12);
+        let end = speed
+            .time_s
+            .partition_point(|t| *t <= hold.end_s - half + 1e-12);
+        let Some(set) = hold.setting.0 else {
             return true;
         };
         speed.value[first..end.max(first)]

@@ -107,6 +107,14 @@ pub struct Input {
     pub time_s: f64,
 }
 
+/// A hold segment: the setting (speed m/s, load Pa) in force from its start to its end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hold {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub setting: (Option<f64>, Option<f64>),
+}
+
 /// Where the twin's scene comes from, as far as the trace says.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TraceScene {
@@ -365,9 +373,8 @@ impl Trace {
         (speed, load)
     }
 
-    /// The hold segments: the trace span cut at every input that changes the setting; start,
-    /// end and setting (speed m/s, load Pa) of each. One pass over the inputs, so that a ramp's thousands of inputs cost no more than a read.
-    pub fn holds(&self) -> Vec<(f64, f64, (Option<f64>, Option<f64>))> {
+    /// The hold segments: the trace span cut at every input that changes the setting. One pass over the inputs, so that a ramp's thousands of inputs cost no more than a read.
+    pub fn holds(&self) -> Vec<Hold> {
         let mut current = self.setting_at(self.start_s);
         let mut cuts = vec![(self.start_s, current)];
         let mut setting = (self.initial.map(|s| s.0), self.initial.map(|s| s.1));
@@ -402,7 +409,11 @@ impl Trace {
             .collect();
         cuts.iter()
             .zip(ends)
-            .map(|((start, setting), end)| (*start, end, *setting))
+            .map(|((start_s, setting), end_s)| Hold {
+                start_s: *start_s,
+                end_s,
+                setting: *setting,
+            })
             .collect()
     }
 }
