@@ -628,11 +628,21 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
         let v = &r["channels"][c];
         assert_eq!(v["verdict"], "pass", "{c}: {v}");
         assert_eq!(v["exact"], true, "{c}");
-        assert_eq!(
-            v["comparisons"],
-            serde_json::json!(["holds", "windows"]),
-            "{c}"
-        );
+        // The speed drives the ramp: every other channel has a curve against it.
+        let comparisons = if c == "trough_speed_m_s" {
+            serde_json::json!(["holds", "windows"])
+        } else {
+            serde_json::json!(["holds", "windows", "curve"])
+        };
+        assert_eq!(v["comparisons"], comparisons, "{c}");
+        if c != "trough_speed_m_s" {
+            let bins = r["curves"][c].as_array().unwrap();
+            assert_eq!(bins.len(), 8, "{c}: {bins:?}");
+            assert!(bins.iter().all(|b| b["pass"] == true), "{c}: {bins:?}");
+            // From the ramp's first setting to its last, a step from each hold's.
+            assert!((bins[0]["input_from"].as_f64().unwrap() - 1.4007).abs() < 1e-9);
+            assert!((bins[7]["input_to"].as_f64().unwrap() - 2.7993).abs() < 1e-9);
+        }
         let windows = r["windows"][c].as_array().unwrap();
         // Every window judged: each has its effective samples (10 by default) on both sides.
         assert!(windows.len() >= 2, "{c}: {windows:?}");
@@ -668,7 +678,7 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
     let (o, r) = judge(&dir, &perturbed_log, &log, &[]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("hil: FAIL: film_thickness_m (windows [1])"),
+        stderr(&o).contains("hil: FAIL: film_thickness_m (windows ["),
         "{}",
         stderr(&o)
     );
@@ -700,6 +710,17 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
         failed += usize::from(w["pass"] == false);
     }
     assert!((1..=2).contains(&failed), "{windows:?}");
+    // On the curve: the bins of the speeds the perturbed span ramped through, and no other.
+    let (speed_from, speed_to) = (speed(from_s), speed(to_s));
+    let bins = r["curves"]["film_thickness_m"].as_array().unwrap();
+    assert!(bins.iter().any(|b| b["pass"] == false), "{bins:?}");
+    for b in bins.iter().filter(|b| b["pass"] == false) {
+        let (a, z) = (
+            b["input_from"].as_f64().unwrap(),
+            b["input_to"].as_f64().unwrap(),
+        );
+        assert!(a < speed_to && z > speed_from, "{b}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -733,8 +754,16 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
         };
         assert_eq!(v["verdict"], expected, "{c}: {v}");
         assert_eq!(v["exact"], true, "{c}");
-        assert_eq!(v["comparisons"], serde_json::json!(["windows"]), "{c}");
+        let comparisons = if c == "trough_speed_m_s" {
+            serde_json::json!(["windows"])
+        } else {
+            serde_json::json!(["windows", "curve"])
+        };
+        assert_eq!(v["comparisons"], comparisons, "{c}");
     }
+    // The sweep passes every speed many times: the curve's bins pool those passes.
+    let bins = r["curves"]["lid_shear_stress_pa"].as_array().unwrap();
+    assert!(bins.iter().all(|b| b["pass"] == true), "{bins:?}");
     let windows = r["windows"]["lid_shear_stress_pa"].as_array().unwrap();
     assert!(windows.len() >= 10, "{windows:?}");
     let spec = |name: &str, text: &str| {

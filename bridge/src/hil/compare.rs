@@ -8,9 +8,10 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 use twin::measure::BlockStats;
+use twin::SetpointKind;
 
 use super::spec::{ChannelTolerance, Judge, Tolerance};
-use super::trace::{Quantity, Series, Trace};
+use super::trace::{Hold, Quantity, Series, Trace};
 
 /// Mean and spread of the samples of one hold.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -97,10 +98,11 @@ impl Piece {
 pub struct WindowStats {
     pub samples: usize,
     pub mean: f64,
-    /// Standard deviation about the window's least-squares line: the noise, not the ramp.
+    /// Standard deviation about the window's least-squares line (the noise, not the ramp);
+    /// in a curve bin, about the bin's mean.
     pub sd: f64,
-    /// Samples over twice the integrated autocorrelation time of those deviations, as
-    /// estimated on blocks of four windows (see [`windows_of`]).
+    /// Samples over twice the integrated autocorrelation time of the deviations from the
+    /// windows' lines, as estimated on blocks of four windows (see [`windows_of`]).
     pub effective_samples: f64,
     /// Standard error of the mean: sd / sqrt(effective samples).
     pub sem: f64,
@@ -131,11 +133,11 @@ fn about_line(times: &[f64], values: &[f64]) -> Option<(f64, Vec<f64>, f64)> {
 }
 
 impl WindowStats {
-    /// Of a window about its line, with the autocorrelation time `tau_samples`.
-    fn of(mean: f64, deviations: &[f64], tau_samples: f64) -> WindowStats {
+    /// Of samples with `mean`, `deviations` from what was fitted to them (`fitted`
+    /// parameters: 2 for a line, 1 for a mean) and the autocorrelation time `tau_samples`.
+    fn of(mean: f64, deviations: &[f64], fitted: usize, tau_samples: f64) -> WindowStats {
         let n = deviations.len();
-        // Two degrees of freedom went into the line.
-        let sd = (deviations.iter().map(|d| d * d).sum::<f64>() / (n - 2) as f64).sqrt();
+        let sd = (deviations.iter().map(|d| d * d).sum::<f64>() / (n - fitted) as f64).sqrt();
         let effective_samples = (n as f64 / (2.0 * tau_samples)).clamp(1.0, n as f64);
         WindowStats {
             samples: n,
@@ -166,6 +168,29 @@ pub struct Window {
     pub pass: Option<bool>,
 }
 
+/// One channel in one bin of a ramp's quasi-steady curve: the samples taken while the
+/// driving input's setting was in `[input_from, input_to)` (the last bin closed).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CurveBin {
+    /// Its place in the channel's bins.
+    pub index: usize,
+    pub piece: usize,
+    /// `speed` (m/s) or `load` (Pa).
+    pub input: &'static str,
+    pub input_from: f64,
+    pub input_to: f64,
+    /// The standard errors from the samples' autocorrelation time as the piece's windows
+    /// estimate it (a bin's samples are not consecutive where the input passes it more than
+    /// once).
+    pub trace: Option<WindowStats>,
+    pub twin: Option<WindowStats>,
+    pub error: Option<f64>,
+    pub relative_error: Option<f64>,
+    pub band: Option<f64>,
+    /// `None` where not judged, as for windows.
+    pub pass: Option<bool>,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ChannelVerdict {
     pub unit: &'static str,
@@ -181,6 +206,9 @@ pub struct ChannelVerdict {
     /// Indexes into the channel's `windows`.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub failed_windows: Vec<usize>,
+    /// Indexes into the channel's `curves`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failed_bins: Vec<usize>,
     pub max_abs_error: Option<f64>,
     pub max_relative_error: Option<f64>,
 }
@@ -204,6 +232,10 @@ pub struct Comparison {
     /// Per channel, the windows of the ramp pieces.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub windows: BTreeMap<&'static str, Vec<Window>>,
+    /// Per channel, the quasi-steady curve of each ramp driven by one input: the channel
+    /// binned by the input's setting.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub curves: BTreeMap<&'static str, Vec<CurveBin>>,
     pub channels: BTreeMap<&'static str, ChannelVerdict>,
     /// The twin's trough speed held every speed setting of the trace, and its lid stress
     /// moved the way every load step went.
@@ -286,14 +318,14 @@ pub fn pieces(trace: &Trace, tolerance: &Tolerance) -> Vec<Piece> {
 /// which would overstate its effective samples), as the median of the blocks': a step or a
 /// drift within one (what the comparison is there to find) is no noise, and must not
 /// lengthen every window until it is averaged away. Windows are lengthened until they hold
-/// `effective` samples of that time.
+/// `effective` samples of that time, which is returned too (trace, twin; in samples).
 fn windows_of(
     trace: &Series,
     twin: &Series,
     (from_s, to_s): (f64, f64),
     sample_period_s: f64,
     effective: f64,
-) -> Vec<(f64, f64, Option<WindowStats>, Option<WindowStats>)> {
+) -> (Vec<Compared>, (f64, f64)) {
     const BLOCK_WINDOWS: usize = 4;
     let span_s = to_s - from_s;
     let cut = |samples: usize| -> Vec<(f64, f64)> {
@@ -327,22 +359,116 @@ fn windows_of(
         let needed = (effective * 2.0 * trace_tau.max(twin_tau)).ceil() as usize;
         if needed <= samples || windows.len() == 1 {
             let stats = |s: &Series, w: (f64, f64), tau: f64| {
-                fit(s, w).map(|(mean, d, _)| WindowStats::of(mean, &d, tau))
+                fit(s, w).map(|(mean, d, _)| WindowStats::of(mean, &d, 2, tau))
             };
-            return windows
+            let cut = windows
                 .into_iter()
-                .map(|w| {
-                    (
-                        w.0,
-                        w.1,
-                        stats(trace, w, trace_tau),
-                        stats(twin, w, twin_tau),
-                    )
+                .map(|w| Compared {
+                    from: w.0,
+                    to: w.1,
+                    trace: stats(trace, w, trace_tau),
+                    twin: stats(twin, w, twin_tau),
                 })
                 .collect();
+            return (cut, (trace_tau, twin_tau));
         }
         samples = needed;
     }
+}
+
+/// Trace and twin over one span: of time (a window), or of an input's setting (a curve bin).
+#[derive(Debug)]
+struct Compared {
+    from: f64,
+    to: f64,
+    trace: Option<WindowStats>,
+    twin: Option<WindowStats>,
+}
+
+/// Error, relative error, band and verdict of two means; judged where the spec lists the
+/// channel and both sides have `effective` effective samples.
+fn judge_means(
+    trace: Option<WindowStats>,
+    twin: Option<WindowStats>,
+    spec: Option<&ChannelTolerance>,
+    effective: f64,
+) -> (Option<f64>, Option<f64>, Option<f64>, Option<bool>) {
+    let (Some(a), Some(b)) = (trace, twin) else {
+        return (None, None, None, None);
+    };
+    let error = b.mean - a.mean;
+    let judged = a.effective_samples >= effective && b.effective_samples >= effective;
+    let band_value = spec
+        .filter(|_| judged)
+        .map(|t| band(t, a.mean, a.sem, b.sem));
+    (
+        Some(error),
+        (a.mean != 0.0).then(|| error / a.mean.abs()),
+        band_value,
+        band_value.map(|w| error.abs() <= w),
+    )
+}
+
+/// The quasi-steady curve of trace and twin over `[from_s, to_s)`: each sample binned by
+/// the setting of `input` in force at its time (from `holds`), `bins` equal bins over the
+/// settings' range; per bin the mean of each side, its spread about it, and its effective
+/// samples from that side's autocorrelation time (`taus`, trace and twin, in samples).
+fn curve_bins(
+    (trace, twin): (&Series, &Series),
+    (from_s, to_s): (f64, f64),
+    holds: &[Hold],
+    input: SetpointKind,
+    bins: usize,
+    (trace_tau, twin_tau): (f64, f64),
+) -> Vec<Compared> {
+    let setting_at = |t: f64| {
+        let i = holds
+            .partition_point(|h| h.start_s <= t + 1e-12)
+            .checked_sub(1)?;
+        match input {
+            SetpointKind::Speed => holds[i].setting.0,
+            SetpointKind::Load => holds[i].setting.1,
+        }
+    };
+    let tagged = |s: &Series| -> Vec<(f64, f64)> {
+        let (t, v) = window(s, from_s, to_s);
+        t.iter()
+            .zip(v)
+            .filter_map(|(t, v)| Some((setting_at(*t)?, v)))
+            .collect()
+    };
+    let (trace_tagged, twin_tagged) = (tagged(trace), tagged(twin));
+    let (lo, hi) = trace_tagged
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (x, _)| {
+            (lo.min(*x), hi.max(*x))
+        });
+    if !(lo.is_finite() && hi > lo) {
+        return Vec::new();
+    }
+    let width = (hi - lo) / bins as f64;
+    let bin_of = |x: f64| (((x - lo) / width).floor().max(0.0) as usize).min(bins - 1);
+    let stats = |tagged: &[(f64, f64)], k: usize, tau: f64| {
+        let values: Vec<f64> = tagged
+            .iter()
+            .filter(|(x, _)| bin_of(*x) == k)
+            .map(|(_, v)| *v)
+            .collect();
+        if values.len() < 2 {
+            return None;
+        }
+        let mean = BlockStats::of(&values).mean;
+        let deviations: Vec<f64> = values.iter().map(|v| v - mean).collect();
+        Some(WindowStats::of(mean, &deviations, 1, tau))
+    };
+    (0..bins)
+        .map(|k| Compared {
+            from: lo + k as f64 * width,
+            to: lo + (k + 1) as f64 * width,
+            trace: stats(&trace_tagged, k, trace_tau),
+            twin: stats(&twin_tagged, k, twin_tau),
+        })
+        .collect()
 }
 
 /// Time from `start_s` until the 5-sample moving average stays within `half_width` of
@@ -449,7 +575,15 @@ pub fn compare(
     }
 
     let mut windows: BTreeMap<&'static str, Vec<Window>> = BTreeMap::new();
+    let mut curves: BTreeMap<&'static str, Vec<CurveBin>> = BTreeMap::new();
+    let holds = trace.holds();
     for piece in pieces.iter().filter(|p| p.kind == Piece::RAMP) {
+        // A curve needs one input that drives the outputs.
+        let drive = match piece.varies.as_slice() {
+            ["speed"] => Some(SetpointKind::Speed),
+            ["load"] => Some(SetpointKind::Load),
+            _ => None,
+        };
         for q in Quantity::ALL {
             let (Some(trace_series), Some(twin_series)) = (trace.series.get(&q), twin.get(&q))
             else {
@@ -458,41 +592,61 @@ pub fn compare(
             let from_s = (piece.start_s + tolerance.settle_s(q)).min(piece.end_s);
             let spec = tolerance.channels.get(&q);
             let rows = windows.entry(q.key()).or_default();
-            for (start_s, end_s, a, b) in windows_of(
+            let (cut, taus) = windows_of(
                 trace_series,
                 twin_series,
                 (from_s, piece.end_s),
                 trace.sample_period_s,
                 tolerance.window_effective_samples,
-            ) {
-                let (error, relative_error, band_value, pass) = match (a, b) {
-                    (Some(a), Some(b)) => {
-                        let error = b.mean - a.mean;
-                        let judged = a.effective_samples >= tolerance.window_effective_samples
-                            && b.effective_samples >= tolerance.window_effective_samples;
-                        let band_value = spec
-                            .filter(|_| judged)
-                            .map(|t| band(t, a.mean, a.sem, b.sem));
-                        (
-                            Some(error),
-                            (a.mean != 0.0).then(|| error / a.mean.abs()),
-                            band_value,
-                            band_value.map(|w| error.abs() <= w),
-                        )
-                    }
-                    _ => (None, None, None, None),
-                };
+            );
+            for w in cut {
+                let judged = judge_means(w.trace, w.twin, spec, tolerance.window_effective_samples);
                 rows.push(Window {
                     index: rows.len(),
                     piece: piece.index,
-                    start_s,
-                    end_s,
-                    trace: a,
-                    twin: b,
-                    error,
-                    relative_error,
-                    band: band_value,
-                    pass,
+                    start_s: w.from,
+                    end_s: w.to,
+                    trace: w.trace,
+                    twin: w.twin,
+                    error: judged.0,
+                    relative_error: judged.1,
+                    band: judged.2,
+                    pass: judged.3,
+                });
+            }
+            // The input itself has no curve against itself.
+            let Some(input) =
+                drive.filter(|d| !(*d == SetpointKind::Speed && q == Quantity::TroughSpeed))
+            else {
+                continue;
+            };
+            let bins = curves.entry(q.key()).or_default();
+            for bin in curve_bins(
+                (trace_series, twin_series),
+                (from_s, piece.end_s),
+                &holds,
+                input,
+                tolerance.curve_bins,
+                taus,
+            ) {
+                let judged = judge_means(
+                    bin.trace,
+                    bin.twin,
+                    spec,
+                    tolerance.window_effective_samples,
+                );
+                bins.push(CurveBin {
+                    index: bins.len(),
+                    piece: piece.index,
+                    input: input.name(),
+                    input_from: bin.from,
+                    input_to: bin.to,
+                    trace: bin.trace,
+                    twin: bin.twin,
+                    error: judged.0,
+                    relative_error: judged.1,
+                    band: judged.2,
+                    pass: judged.3,
                 });
             }
         }
@@ -504,6 +658,12 @@ pub fn compare(
             continue;
         };
         let channel_windows = windows.get(q.key()).map_or(&[][..], Vec::as_slice);
+        let channel_bins = curves.get(q.key()).map_or(&[][..], Vec::as_slice);
+        let failed_bins: Vec<usize> = channel_bins
+            .iter()
+            .filter(|b| b.pass == Some(false))
+            .map(|b| b.index)
+            .collect();
         let rows: Vec<(usize, &SegmentChannel)> = segments
             .iter()
             .filter_map(|s| s.channels.get(q.key()).map(|c| (s.index, c)))
@@ -520,11 +680,15 @@ pub fn compare(
             .collect();
         let judged = tolerance.channels.contains_key(&q)
             && (rows.iter().any(|(_, c)| c.pass.is_some())
-                || channel_windows.iter().any(|w| w.pass.is_some()));
-        let max_of = |hold: fn(&SegmentChannel) -> Option<f64>, win: fn(&Window) -> Option<f64>| {
+                || channel_windows.iter().any(|w| w.pass.is_some())
+                || channel_bins.iter().any(|b| b.pass.is_some()));
+        let max_of = |hold: fn(&SegmentChannel) -> Option<f64>,
+                      win: fn(&Window) -> Option<f64>,
+                      bin: fn(&CurveBin) -> Option<f64>| {
             rows.iter()
                 .filter_map(|(_, c)| hold(c))
                 .chain(channel_windows.iter().filter_map(win))
+                .chain(channel_bins.iter().filter_map(bin))
                 .map(f64::abs)
                 .reduce(f64::max)
         };
@@ -535,13 +699,18 @@ pub fn compare(
         if !channel_windows.is_empty() {
             comparisons.push("windows");
         }
+        if !channel_bins.is_empty() {
+            comparisons.push("curve");
+        }
         verdicts.insert(
             q.key(),
             ChannelVerdict {
                 unit: q.unit(),
                 verdict: match (
                     judged,
-                    failed_segments.is_empty() && failed_windows.is_empty(),
+                    failed_segments.is_empty()
+                        && failed_windows.is_empty()
+                        && failed_bins.is_empty(),
                 ) {
                     (false, _) => "not judged",
                     (true, true) => "pass",
@@ -556,8 +725,13 @@ pub fn compare(
                 failed_segments,
                 comparisons,
                 failed_windows,
-                max_abs_error: max_of(|c| c.error, |w| w.error),
-                max_relative_error: max_of(|c| c.relative_error, |w| w.relative_error),
+                failed_bins,
+                max_abs_error: max_of(|c| c.error, |w| w.error, |b| b.error),
+                max_relative_error: max_of(
+                    |c| c.relative_error,
+                    |w| w.relative_error,
+                    |b| b.relative_error,
+                ),
             },
         );
     }
@@ -575,6 +749,7 @@ pub fn compare(
         pieces,
         segments,
         windows,
+        curves,
         channels: verdicts,
         followed_inputs,
         verdict,
@@ -679,9 +854,10 @@ mod tests {
     fn windows_hold_their_effective_samples_of_white_and_of_correlated_noise() {
         let lengths = |s: &Series| -> Vec<(usize, f64)> {
             windows_of(s, s, (0.0, 2.0), 1e-3, 10.0)
+                .0
                 .iter()
                 .map(|w| {
-                    let stats = w.2.unwrap();
+                    let stats = w.trace.unwrap();
                     (stats.samples, stats.effective_samples)
                 })
                 .collect()
@@ -705,9 +881,13 @@ mod tests {
             (0.0, 0.04),
             1e-3,
             10.0,
-        );
+        )
+        .0;
         assert_eq!(short.len(), 1);
-        assert!(short[0].2.unwrap().effective_samples < 10.0, "{short:?}");
+        assert!(
+            short[0].trace.unwrap().effective_samples < 10.0,
+            "{short:?}"
+        );
     }
 
     #[test]

@@ -549,7 +549,7 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
     Ok(report)
 }
 
-/// Where a channel failed: `segments [..]`, `windows [..]` or both.
+/// Where a channel failed: `segments [..]`, `windows [..]`, `curve bins [..]`.
 fn failed_where(v: &compare::ChannelVerdict) -> String {
     let mut parts = Vec::new();
     if !v.failed_segments.is_empty() {
@@ -557,6 +557,9 @@ fn failed_where(v: &compare::ChannelVerdict) -> String {
     }
     if !v.failed_windows.is_empty() {
         parts.push(format!("windows {:?}", v.failed_windows));
+    }
+    if !v.failed_bins.is_empty() {
+        parts.push(format!("curve bins {:?}", v.failed_bins));
     }
     parts.join(", ")
 }
@@ -600,7 +603,7 @@ impl Report {
                 String::new()
             };
             let compared = if v.comparisons.iter().any(|c| *c != "holds") {
-                format!(" (by {})", v.comparisons.join(" and "))
+                format!(" (by {})", v.comparisons.join(", "))
             } else {
                 String::new()
             };

@@ -103,7 +103,13 @@ pub fn draw(
             continue;
         }
         let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
-        let verdict = comparison.channels.get(q.key()).map_or("", |v| v.verdict);
+        let verdict = comparison.channels.get(q.key()).map_or(String::new(), |v| {
+            if v.comparisons.iter().all(|c| *c == "holds") {
+                v.verdict.to_string()
+            } else {
+                format!("{} (by {})", v.verdict, v.comparisons.join(", "))
+            }
+        });
         let mut chart = ChartBuilder::on(panel)
             .caption(format!("{label}: {verdict}"), ("sans-serif", 18))
             .margin(10)

@@ -19,8 +19,9 @@
 //!                                 # ramp; "holds": every hold; "windows": the whole trace
 //! min_hold_samples = 10           # auto: a hold of fewer trace samples is part of a ramp
 //! window_effective_samples = 10   # each window holds at least this many effective samples
+//! curve_bins = 8                  # a ramp of one input: its quasi-steady curve in this many bins
 //! ```
-//! A window's band is a hold's, of the window's means and standard errors.
+//! A window's band (and a curve bin's) is a hold's, of its means and standard errors.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -64,6 +65,11 @@ pub const DEFAULT_MIN_HOLD_SAMPLES: usize = 10;
 /// guess, more make the windows long against a ramp.
 pub const DEFAULT_WINDOW_EFFECTIVE_SAMPLES: f64 = 10.0;
 
+/// `curve_bins` by default: enough to show the shape of a smooth curve (film thickness and
+/// shear against speed), few enough that a ramp of a few hundred samples gives every bin its
+/// effective samples.
+pub const DEFAULT_CURVE_BINS: usize = 8;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SpecFile {
@@ -73,6 +79,7 @@ struct SpecFile {
     judge: Judge,
     min_hold_samples: Option<usize>,
     window_effective_samples: Option<f64>,
+    curve_bins: Option<usize>,
     #[serde(default)]
     channels: BTreeMap<String, ChannelTolerance>,
 }
@@ -85,6 +92,7 @@ pub struct Tolerance {
     pub judge: Judge,
     pub min_hold_samples: usize,
     pub window_effective_samples: f64,
+    pub curve_bins: usize,
     pub channels: BTreeMap<Quantity, ChannelTolerance>,
 }
 
@@ -104,6 +112,7 @@ impl Tolerance {
             judge: Judge::Auto,
             min_hold_samples: DEFAULT_MIN_HOLD_SAMPLES,
             window_effective_samples: DEFAULT_WINDOW_EFFECTIVE_SAMPLES,
+            curve_bins: DEFAULT_CURVE_BINS,
             channels: Quantity::ALL.into_iter().map(|q| (q, t)).collect(),
         }
     }
@@ -146,6 +155,10 @@ impl Tolerance {
                 "window_effective_samples = {window_effective_samples}: must be at least 2 (a standard error needs two independent samples)"
             ));
         }
+        let curve_bins = spec.curve_bins.unwrap_or(DEFAULT_CURVE_BINS);
+        if !(1..=1000).contains(&curve_bins) {
+            return Err(format!("curve_bins = {curve_bins}: must be in [1, 1000]"));
+        }
         let mut channels = BTreeMap::new();
         for (key, t) in spec.channels {
             let q = Quantity::from_key(&key).ok_or_else(|| {
@@ -182,6 +195,7 @@ impl Tolerance {
             judge: spec.judge,
             min_hold_samples,
             window_effective_samples,
+            curve_bins,
             channels,
         })
     }
@@ -238,6 +252,7 @@ mod tests {
                 "window_effective_samples = 0.5\n",
                 "window_effective_samples",
             ),
+            ("curve_bins = 0\n", "curve_bins"),
         ] {
             let e = Tolerance::parse(&format!("{bad}{channel}"), "x").unwrap_err();
             assert!(e.contains(field), "{bad}: {e}");
