@@ -632,7 +632,7 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
         let comparisons = if c == "trough_speed_m_s" {
             serde_json::json!(["holds", "windows"])
         } else {
-            serde_json::json!(["holds", "windows", "curve"])
+            serde_json::json!(["holds", "windows", "curve", "lag"])
         };
         assert_eq!(v["comparisons"], comparisons, "{c}");
         if c != "trough_speed_m_s" {
@@ -642,6 +642,8 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
             // From the ramp's first setting to its last, a step from each hold's.
             assert!((bins[0]["input_from"].as_f64().unwrap() - 1.4007).abs() < 1e-9);
             assert!((bins[7]["input_to"].as_f64().unwrap() - 2.7993).abs() < 1e-9);
+            // Its own deviations from the curve: the same, at lag 0.
+            assert_eq!(r["lags"][c][0]["estimate"]["lag_s"], 0.0, "{c}");
         }
         let windows = r["windows"][c].as_array().unwrap();
         // Every window judged: each has its effective samples (10 by default) on both sides.
@@ -725,8 +727,10 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
 }
 
 /// A sine sweep of the speed (2 to 8 Hz): no hold at all, so the whole trace is one ramp;
-/// its self-comparison is exact. A spec asking more effective samples than the trace has
-/// judges nothing, and a spec with an unknown way of judging is refused: bad input (exit 2).
+/// its self-comparison is exact, at lag 0, with a warning that the sweep outruns the film.
+/// Its copy with the outputs delayed has that lag. A spec asking more effective samples than
+/// the trace has judges nothing, and a spec with an unknown way of judging is refused: bad
+/// input (exit 2).
 #[test]
 fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
     let dir = scratch("sweep");
@@ -757,7 +761,7 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
         let comparisons = if c == "trough_speed_m_s" {
             serde_json::json!(["windows"])
         } else {
-            serde_json::json!(["windows", "curve"])
+            serde_json::json!(["windows", "curve", "lag"])
         };
         assert_eq!(v["comparisons"], comparisons, "{c}");
     }
@@ -766,6 +770,49 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
     assert!(bins.iter().all(|b| b["pass"] == true), "{bins:?}");
     let windows = r["windows"]["lid_shear_stress_pa"].as_array().unwrap();
     assert!(windows.len() >= 10, "{windows:?}");
+    // At 8 Hz the speed crosses a bin (0.15 m/s) in 5 ms, about the film's correlation time.
+    assert!(
+        stderr(&o).contains("warning: film_thickness_m: ramp 0 is faster than the bed settles"),
+        "{}",
+        stderr(&o)
+    );
+
+    // The trace's outputs 5 samples late (its inputs, and its trough speed, on time): the
+    // twin leads it by 5 ms on every output, and a spec allowing the film 2 ms of lag (plus
+    // two uncertainties) fails it there alone.
+    const DELAY: usize = 5;
+    let delayed: Vec<twin::DaqSample> = (0..samples.len())
+        .map(|k| twin::DaqSample {
+            time_s: samples[k].time_s,
+            trough_speed_m_s: samples[k].trough_speed_m_s,
+            ..samples[k.saturating_sub(DELAY)]
+        })
+        .collect();
+    let delayed_log = dir.join("delayed.mcap");
+    write_run_log(&delayed_log, &scene, &setpoints, &delayed);
+    let lag_spec = dir.join("lag.toml");
+    std::fs::write(
+        &lag_spec,
+        "[channels.film_thickness_m]\nband_rel = 1.0\nspread_k = 2.0\nlag_s = 0.002\n\
+         [channels.lid_shear_stress_pa]\nband_rel = 1.0\n",
+    )
+    .unwrap();
+    let (o, r) = judge(&dir, &delayed_log, &log, &["--tolerance", s(&lag_spec)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("hil: FAIL: film_thickness_m (lags [0])"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(r["channels"]["lid_shear_stress_pa"]["verdict"], "pass");
+    for c in ["film_thickness_m", "lid_shear_stress_pa"] {
+        let e = &r["lags"][c][0]["estimate"];
+        let (lag_s, uncertainty_s) = (
+            e["lag_s"].as_f64().unwrap(),
+            e["uncertainty_s"].as_f64().unwrap(),
+        );
+        assert!((lag_s + 0.005).abs() <= uncertainty_s + 5e-4, "{c}: {e}");
+    }
     let spec = |name: &str, text: &str| {
         let p = dir.join(name);
         std::fs::write(

@@ -10,6 +10,7 @@ use serde::Serialize;
 use twin::measure::BlockStats;
 use twin::SetpointKind;
 
+use super::lag::{self, LagEstimate, Tagged};
 use super::spec::{ChannelTolerance, Judge, Tolerance};
 use super::trace::{Hold, Quantity, Series, Trace};
 
@@ -191,6 +192,30 @@ pub struct CurveBin {
     pub pass: Option<bool>,
 }
 
+/// One channel's lag behind the trace on one ramp driven by one input.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Lag {
+    /// Its place in the channel's lags.
+    pub index: usize,
+    pub piece: usize,
+    /// `speed` or `load`.
+    pub input: &'static str,
+    /// Lags searched: up to this, either way (half the input's slowest period, at most a
+    /// quarter of the ramp).
+    pub search_s: f64,
+    /// `None` where the deviations from the curves do not correlate beyond noise.
+    pub estimate: Option<LagEstimate>,
+    /// The spec's `lag_s`: the allowed |lag|, plus `spread_k` uncertainties.
+    pub allowed_s: Option<f64>,
+    /// `None` where not judged (no `lag_s` in the spec, or no estimate).
+    pub pass: Option<bool>,
+    /// The ramp moves the input through a curve bin faster than the trace's channel
+    /// decorrelates (its integrated autocorrelation time): the bed cannot settle, and the
+    /// curve mixes settings.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ChannelVerdict {
     pub unit: &'static str,
@@ -209,6 +234,9 @@ pub struct ChannelVerdict {
     /// Indexes into the channel's `curves`.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub failed_bins: Vec<usize>,
+    /// Indexes into the channel's `lags`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failed_lags: Vec<usize>,
     pub max_abs_error: Option<f64>,
     pub max_relative_error: Option<f64>,
 }
@@ -236,6 +264,12 @@ pub struct Comparison {
     /// binned by the input's setting.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub curves: BTreeMap<&'static str, Vec<CurveBin>>,
+    /// Per channel, its lag on each ramp that has a curve.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub lags: BTreeMap<&'static str, Vec<Lag>>,
+    /// Ramps faster than the bed settles (see [`Lag::warning`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     pub channels: BTreeMap<&'static str, ChannelVerdict>,
     /// The twin's trough speed held every speed setting of the trace, and its lid stress
     /// moved the way every load step went.
@@ -385,6 +419,81 @@ struct Compared {
     twin: Option<WindowStats>,
 }
 
+/// A channel's lag on a ramp (the `Lag` with index 0): from its deviations from each side's
+/// curve (`bins`, `tagged` samples), searched up to half the input's slowest period (from
+/// the ramp's `holds`) and a quarter of the ramp; and the warning where the ramp moves
+/// through a bin faster than the trace's channel decorrelates.
+fn ramp_lag(
+    bins: &[CurveBin],
+    (trace_tagged, twin_tagged): (&[Tagged], &[Tagged]),
+    holds: &[Hold],
+    (q, piece, input): (Quantity, &Piece, SetpointKind),
+    (trace_tau, twin_tau): (f64, f64),
+    sample_period_s: f64,
+    spec: Option<&ChannelTolerance>,
+) -> Lag {
+    let value = |h: &Hold| match input {
+        SetpointKind::Speed => h.setting.0,
+        SetpointKind::Load => h.setting.1,
+    };
+    let settings: Vec<(f64, f64)> = holds
+        .iter()
+        .filter_map(|h| Some((h.start_s, value(h)?)))
+        .collect();
+    let search_s = lag::half_slowest_period_s(&settings, piece.end_s)
+        .min(0.25 * (piece.end_s - piece.start_s));
+    let curve = |side: fn(&CurveBin) -> Option<WindowStats>| -> Vec<(f64, f64)> {
+        bins.iter()
+            .filter_map(|b| Some((0.5 * (b.input_from + b.input_to), side(b)?.mean)))
+            .collect()
+    };
+    let estimate = match (
+        lag::deviations(trace_tagged, &curve(|b| b.trace)),
+        lag::deviations(twin_tagged, &curve(|b| b.twin)),
+    ) {
+        (Some(a), Some(b)) => lag::estimate(
+            &a,
+            &b,
+            sample_period_s,
+            (search_s / sample_period_s).floor() as usize,
+            trace_tau.max(twin_tau),
+        ),
+        _ => None,
+    };
+    let allowed_s = spec.and_then(|t| {
+        let e = estimate?;
+        Some(t.lag_s? + t.spread_k * e.uncertainty_s)
+    });
+    let pass = allowed_s.zip(estimate).map(|(a, e)| e.lag_s.abs() <= a);
+    // The fastest the input moves: a setting's step over the time it was held.
+    let fastest = settings
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1).abs() / (w[1].0 - w[0].0))
+        .fold(0.0, f64::max);
+    let bin_width = bins.first().map_or(0.0, |b| b.input_to - b.input_from);
+    let decorrelation_s = trace_tau * sample_period_s;
+    let warning = (fastest > 0.0 && bin_width / fastest < decorrelation_s).then(|| {
+        format!(
+            "{}: ramp {} is faster than the bed settles: its {} crosses a curve bin in {:.3e} s, the trace's integrated autocorrelation time is {:.3e} s",
+            q.key(),
+            piece.index,
+            input.name(),
+            bin_width / fastest,
+            decorrelation_s
+        )
+    });
+    Lag {
+        index: 0,
+        piece: piece.index,
+        input: input.name(),
+        search_s,
+        estimate,
+        allowed_s,
+        pass,
+        warning,
+    }
+}
+
 /// Error, relative error, band and verdict of two means; judged where the spec lists the
 /// channel and both sides have `effective` effective samples.
 fn judge_means(
@@ -409,18 +518,14 @@ fn judge_means(
     )
 }
 
-/// The quasi-steady curve of trace and twin over `[from_s, to_s)`: each sample binned by
-/// the setting of `input` in force at its time (from `holds`), `bins` equal bins over the
-/// settings' range; per bin the mean of each side, its spread about it, and its effective
-/// samples from that side's autocorrelation time (`taus`, trace and twin, in samples).
-fn curve_bins(
-    (trace, twin): (&Series, &Series),
+/// The samples of `s` in `[from_s, to_s)` with the setting of `input` in force at their
+/// time (from `holds`).
+fn tagged(
+    s: &Series,
     (from_s, to_s): (f64, f64),
     holds: &[Hold],
     input: SetpointKind,
-    bins: usize,
-    (trace_tau, twin_tau): (f64, f64),
-) -> Vec<Compared> {
+) -> Vec<Tagged> {
     let setting_at = |t: f64| {
         let i = holds
             .partition_point(|h| h.start_s <= t + 1e-12)
@@ -430,29 +535,43 @@ fn curve_bins(
             SetpointKind::Load => holds[i].setting.1,
         }
     };
-    let tagged = |s: &Series| -> Vec<(f64, f64)> {
-        let (t, v) = window(s, from_s, to_s);
-        t.iter()
-            .zip(v)
-            .filter_map(|(t, v)| Some((setting_at(*t)?, v)))
-            .collect()
-    };
-    let (trace_tagged, twin_tagged) = (tagged(trace), tagged(twin));
+    let (t, v) = window(s, from_s, to_s);
+    t.iter()
+        .zip(v)
+        .filter_map(|(t, v)| {
+            Some(Tagged {
+                time_s: *t,
+                setting: setting_at(*t)?,
+                value: v,
+            })
+        })
+        .collect()
+}
+
+/// The quasi-steady curve of trace and twin from their [`tagged`] samples: `bins` equal
+/// bins over the trace's settings' range; per bin the mean of each side, its spread about
+/// it, and its effective samples from that side's autocorrelation time (`taus`, trace and
+/// twin, in samples).
+fn curve_bins(
+    (trace_tagged, twin_tagged): (&[Tagged], &[Tagged]),
+    bins: usize,
+    (trace_tau, twin_tau): (f64, f64),
+) -> Vec<Compared> {
     let (lo, hi) = trace_tagged
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (x, _)| {
-            (lo.min(*x), hi.max(*x))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+            (lo.min(s.setting), hi.max(s.setting))
         });
     if !(lo.is_finite() && hi > lo) {
         return Vec::new();
     }
     let width = (hi - lo) / bins as f64;
     let bin_of = |x: f64| (((x - lo) / width).floor().max(0.0) as usize).min(bins - 1);
-    let stats = |tagged: &[(f64, f64)], k: usize, tau: f64| {
+    let stats = |tagged: &[Tagged], k: usize, tau: f64| {
         let values: Vec<f64> = tagged
             .iter()
-            .filter(|(x, _)| bin_of(*x) == k)
-            .map(|(_, v)| *v)
+            .filter(|s| bin_of(s.setting) == k)
+            .map(|s| s.value)
             .collect();
         if values.len() < 2 {
             return None;
@@ -465,8 +584,8 @@ fn curve_bins(
         .map(|k| Compared {
             from: lo + k as f64 * width,
             to: lo + (k + 1) as f64 * width,
-            trace: stats(&trace_tagged, k, trace_tau),
-            twin: stats(&twin_tagged, k, twin_tau),
+            trace: stats(trace_tagged, k, trace_tau),
+            twin: stats(twin_tagged, k, twin_tau),
         })
         .collect()
 }
@@ -576,6 +695,8 @@ pub fn compare(
 
     let mut windows: BTreeMap<&'static str, Vec<Window>> = BTreeMap::new();
     let mut curves: BTreeMap<&'static str, Vec<CurveBin>> = BTreeMap::new();
+    let mut lags: BTreeMap<&'static str, Vec<Lag>> = BTreeMap::new();
+    let mut warnings = Vec::new();
     let holds = trace.holds();
     for piece in pieces.iter().filter(|p| p.kind == Piece::RAMP) {
         // A curve needs one input that drives the outputs.
@@ -620,15 +741,14 @@ pub fn compare(
             else {
                 continue;
             };
+            let span = (from_s, piece.end_s);
+            let sides = (
+                tagged(trace_series, span, &holds, input),
+                tagged(twin_series, span, &holds, input),
+            );
             let bins = curves.entry(q.key()).or_default();
-            for bin in curve_bins(
-                (trace_series, twin_series),
-                (from_s, piece.end_s),
-                &holds,
-                input,
-                tolerance.curve_bins,
-                taus,
-            ) {
+            let first_bin = bins.len();
+            for bin in curve_bins((&sides.0, &sides.1), tolerance.curve_bins, taus) {
                 let judged = judge_means(
                     bin.trace,
                     bin.twin,
@@ -649,6 +769,23 @@ pub fn compare(
                     pass: judged.3,
                 });
             }
+            let lag = ramp_lag(
+                &bins[first_bin..],
+                (&sides.0, &sides.1),
+                &holds[piece.segments.0..=piece.segments.1],
+                (q, piece, input),
+                taus,
+                trace.sample_period_s,
+                spec,
+            );
+            if let Some(w) = &lag.warning {
+                warnings.push(w.clone());
+            }
+            let rows = lags.entry(q.key()).or_default();
+            rows.push(Lag {
+                index: rows.len(),
+                ..lag
+            });
         }
     }
 
@@ -659,6 +796,12 @@ pub fn compare(
         };
         let channel_windows = windows.get(q.key()).map_or(&[][..], Vec::as_slice);
         let channel_bins = curves.get(q.key()).map_or(&[][..], Vec::as_slice);
+        let channel_lags = lags.get(q.key()).map_or(&[][..], Vec::as_slice);
+        let failed_lags: Vec<usize> = channel_lags
+            .iter()
+            .filter(|l| l.pass == Some(false))
+            .map(|l| l.index)
+            .collect();
         let failed_bins: Vec<usize> = channel_bins
             .iter()
             .filter(|b| b.pass == Some(false))
@@ -681,7 +824,8 @@ pub fn compare(
         let judged = tolerance.channels.contains_key(&q)
             && (rows.iter().any(|(_, c)| c.pass.is_some())
                 || channel_windows.iter().any(|w| w.pass.is_some())
-                || channel_bins.iter().any(|b| b.pass.is_some()));
+                || channel_bins.iter().any(|b| b.pass.is_some())
+                || channel_lags.iter().any(|l| l.pass.is_some()));
         let max_of = |hold: fn(&SegmentChannel) -> Option<f64>,
                       win: fn(&Window) -> Option<f64>,
                       bin: fn(&CurveBin) -> Option<f64>| {
@@ -702,6 +846,9 @@ pub fn compare(
         if !channel_bins.is_empty() {
             comparisons.push("curve");
         }
+        if channel_lags.iter().any(|l| l.estimate.is_some()) {
+            comparisons.push("lag");
+        }
         verdicts.insert(
             q.key(),
             ChannelVerdict {
@@ -710,7 +857,8 @@ pub fn compare(
                     judged,
                     failed_segments.is_empty()
                         && failed_windows.is_empty()
-                        && failed_bins.is_empty(),
+                        && failed_bins.is_empty()
+                        && failed_lags.is_empty(),
                 ) {
                     (false, _) => "not judged",
                     (true, true) => "pass",
@@ -726,6 +874,7 @@ pub fn compare(
                 comparisons,
                 failed_windows,
                 failed_bins,
+                failed_lags,
                 max_abs_error: max_of(|c| c.error, |w| w.error, |b| b.error),
                 max_relative_error: max_of(
                     |c| c.relative_error,
@@ -750,6 +899,8 @@ pub fn compare(
         segments,
         windows,
         curves,
+        lags,
+        warnings,
         channels: verdicts,
         followed_inputs,
         verdict,

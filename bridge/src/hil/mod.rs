@@ -9,6 +9,7 @@
 //! with the trace's per hold segment (`compare`) against a tolerance spec (`spec`).
 
 mod compare;
+mod lag;
 mod plot;
 mod rig;
 mod spec;
@@ -549,7 +550,7 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
     Ok(report)
 }
 
-/// Where a channel failed: `segments [..]`, `windows [..]`, `curve bins [..]`.
+/// Where a channel failed: `segments [..]`, `windows [..]`, `curve bins [..]`, `lags [..]`.
 fn failed_where(v: &compare::ChannelVerdict) -> String {
     let mut parts = Vec::new();
     if !v.failed_segments.is_empty() {
@@ -560,6 +561,9 @@ fn failed_where(v: &compare::ChannelVerdict) -> String {
     }
     if !v.failed_bins.is_empty() {
         parts.push(format!("curve bins {:?}", v.failed_bins));
+    }
+    if !v.failed_lags.is_empty() {
+        parts.push(format!("lags {:?}", v.failed_lags));
     }
     parts.join(", ")
 }
@@ -607,10 +611,28 @@ impl Report {
             } else {
                 String::new()
             };
+            // The lag on each ramp where the deviations from the curves correlate.
+            let lags: String = r
+                .comparison
+                .lags
+                .get(key)
+                .into_iter()
+                .flatten()
+                .filter_map(|l| {
+                    let e = l.estimate?;
+                    Some(format!(
+                        ", lag {:.2e} +- {:.1e} s (ramp {})",
+                        e.lag_s, e.uncertainty_s, l.piece
+                    ))
+                })
+                .collect();
             lines.push(format!(
-                "  {key:<24} {:<10} {worst}{exact}{compared}{failed}",
+                "  {key:<24} {:<10} {worst}{exact}{compared}{lags}{failed}",
                 v.verdict
             ));
+        }
+        for w in &r.comparison.warnings {
+            lines.push(format!("sheartwin hil: warning: {w}"));
         }
         let missing: Vec<String> = r
             .twin

@@ -8,6 +8,7 @@
 //! band_abs = 0.0              # floor of the band, in the channel's unit
 //! spread_k = 2.0              # plus this many combined standard errors of the two hold means
 //! settle_s = 0.02             # optional per-channel override
+//! lag_s = 0.01                # optional: on a ramp, the allowed |lag| of the twin
 //! ```
 //! The band of a hold is `max(band_abs, band_rel |trace mean|) + spread_k sqrt(sem_trace^2 +
 //! sem_twin^2)`. A channel the spec does not list is reported but not judged.
@@ -41,6 +42,9 @@ pub struct ChannelTolerance {
     #[serde(default)]
     pub spread_k: f64,
     pub settle_s: Option<f64>,
+    /// On a ramp with a curve: the allowed |lag| of the twin behind the trace, plus
+    /// `spread_k` uncertainties of the lag; without it the lag is reported, not judged.
+    pub lag_s: Option<f64>,
 }
 
 /// How the trace is cut for judging.
@@ -105,6 +109,7 @@ impl Tolerance {
             band_abs: 0.0,
             spread_k: 3.0,
             settle_s: None,
+            lag_s: None,
         };
         Tolerance {
             source: "default: within 3 combined standard errors".into(),
@@ -179,6 +184,9 @@ impl Tolerance {
             }
             if let Some(s) = t.settle_s {
                 seconds(&format!("channels.{key}.settle_s"), s)?;
+            }
+            if let Some(s) = t.lag_s {
+                seconds(&format!("channels.{key}.lag_s"), s)?;
             }
             channels.insert(q, t);
         }
