@@ -512,12 +512,14 @@ fn bad_input_is_refused_before_any_dds() {
 }
 
 /// A run log of the surrogate tier on the small scene (thousands of times real time, with the
-/// particle twin's noise) driven by `speed_at` (m/s at each sample's start, sent then, as a
-/// controller would): its setpoints and samples. No DDS: the engine runs here, and the log is
-/// written as the node writes one (each setpoint at the sim time it takes effect).
+/// particle twin's noise) driven by `setting_at` (of `kind`, at each sample's start, sent
+/// then, as a controller would): its setpoints (time, value) and samples. No DDS: the engine
+/// runs here, and the log is written as the node writes one (each setpoint at the sim time it
+/// takes effect).
 fn surrogate_run(
     duration_s: f64,
-    speed_at: impl Fn(f64) -> f64,
+    kind: twin::SetpointKind,
+    setting_at: impl Fn(f64) -> f64,
 ) -> (twin::Scene, Vec<(f64, f64)>, Vec<twin::DaqSample>) {
     let scene =
         bridge::scene_file::load_scene(Some(&root().join("scenes/small.toml")), &[]).unwrap();
@@ -533,10 +535,10 @@ fn surrogate_run(
     let (mut setpoints, mut samples) = (Vec::new(), Vec::new());
     for k in 0..count {
         let t = k as f64 * sample_s;
-        let speed = speed_at(t);
-        if setpoints.last().is_none_or(|(_, v)| *v != speed) {
-            engine.apply(twin::SetpointKind::Speed, speed).unwrap();
-            setpoints.push((t, speed));
+        let value = setting_at(t);
+        if setpoints.last().is_none_or(|(_, v)| *v != value) {
+            engine.apply(kind, value).unwrap();
+            setpoints.push((t, value));
         }
         samples.push(loop {
             if let Some(s) = engine.step() {
@@ -550,6 +552,7 @@ fn surrogate_run(
 fn write_run_log(
     path: &Path,
     scene: &twin::Scene,
+    kind: twin::SetpointKind,
     setpoints: &[(f64, f64)],
     samples: &[twin::DaqSample],
 ) {
@@ -561,7 +564,7 @@ fn write_run_log(
     for s in samples {
         while let Some((t, v)) = pending.next_if(|(t, _)| *t < s.time_s) {
             let (id, message) = bridge::wire::setpoint_message(&twin::Setpoint {
-                kind: twin::SetpointKind::Speed,
+                kind,
                 value: *v,
                 stamp_ns: (t * 1e9).round() as i64,
             });
@@ -603,11 +606,21 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
     // Two seconds of ramp: the film's windows (about 0.11 s) come in blocks of four for
     // its autocorrelation time, and the ramp holds four blocks.
     let speed = |t: f64| 1.4 + 1.4 * ((t - 0.1) / 2.0).clamp(0.0, 1.0);
-    let (scene, setpoints, samples) = surrogate_run(2.2, speed);
+    let (scene, setpoints, samples) = surrogate_run(2.2, twin::SetpointKind::Speed, speed);
     let log = dir.join("ramp.mcap");
-    write_run_log(&log, &scene, &setpoints, &samples);
+    write_run_log(
+        &log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &samples,
+    );
 
-    let (o, r) = judge(&dir, &log, &log, &[]);
+    let png = dir.join("ramp.png");
+    let (o, r) = judge(&dir, &log, &log, &["--plot", s(&png)]);
+    // Time panels with the windows' bands, and a curve panel for every output.
+    let figure = std::fs::read(&png).unwrap();
+    assert!(figure.starts_with(b"\x89PNG") && figure.len() > 20_000);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("2 holds and a ramp judged in windows"),
@@ -676,7 +689,13 @@ fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
         })
         .collect();
     let perturbed_log = dir.join("perturbed.mcap");
-    write_run_log(&perturbed_log, &scene, &setpoints, &perturbed);
+    write_run_log(
+        &perturbed_log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &perturbed,
+    );
     let (o, r) = judge(&dir, &perturbed_log, &log, &[]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(
@@ -738,9 +757,15 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
         let phase = 2.0 * std::f64::consts::PI * (2.0 * t + 0.5 * 12.0 * t * t);
         2.1 + 0.6 * phase.sin()
     };
-    let (scene, setpoints, samples) = surrogate_run(0.5, sweep);
+    let (scene, setpoints, samples) = surrogate_run(0.5, twin::SetpointKind::Speed, sweep);
     let log = dir.join("sweep.mcap");
-    write_run_log(&log, &scene, &setpoints, &samples);
+    write_run_log(
+        &log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &samples,
+    );
     let (o, r) = judge(&dir, &log, &log, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert_eq!(r["pieces"].as_array().unwrap().len(), 1, "{}", r["pieces"]);
@@ -789,7 +814,13 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
         })
         .collect();
     let delayed_log = dir.join("delayed.mcap");
-    write_run_log(&delayed_log, &scene, &setpoints, &delayed);
+    write_run_log(
+        &delayed_log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &delayed,
+    );
     let lag_spec = dir.join("lag.toml");
     std::fs::write(
         &lag_spec,
@@ -828,5 +859,39 @@ fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
     let unknown = spec("unknown.toml", "judge = \"ramps\"\n");
     let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&unknown)]);
     common::assert_refused(&o, &["unknown.toml", "judge"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A load ramp (2.5 to 10 kPa at the scene's 2 m/s): the curves are against the load, and
+/// the lid's normal stress, which follows it, has one too. A spec that judges holds alone
+/// leaves the ramp unjudged, as before ramps were: nothing to judge.
+#[test]
+fn a_load_ramp_has_curves_against_the_load_and_holds_alone_judge_nothing() {
+    let dir = scratch("load");
+    // Two seconds: the film's bins (250 samples) hold their 10 effective samples.
+    let load = |t: f64| 2500.0 + 7500.0 * (t / 2.0).clamp(0.0, 1.0);
+    let (scene, setpoints, samples) = surrogate_run(2.0, twin::SetpointKind::Load, load);
+    let log = dir.join("load.mcap");
+    write_run_log(&log, &scene, twin::SetpointKind::Load, &setpoints, &samples);
+    let (o, r) = judge(&dir, &log, &log, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(r["pieces"][0]["varies"], serde_json::json!(["load"]));
+    for c in CHANNELS {
+        let bins = r["curves"][c].as_array().unwrap();
+        assert_eq!(bins.len(), 8, "{c}");
+        assert!(
+            bins.iter()
+                .all(|b| b["input"] == "load" && b["pass"] == true),
+            "{c}: {bins:?}"
+        );
+    }
+    let holds = dir.join("holds.toml");
+    std::fs::write(
+        &holds,
+        "judge = \"holds\"\n[channels.film_thickness_m]\nband_rel = 0.01\n",
+    )
+    .unwrap();
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&holds)]);
+    common::assert_refused(&o, &["nothing to judge", "two trace samples in any hold"]);
     let _ = std::fs::remove_dir_all(&dir);
 }

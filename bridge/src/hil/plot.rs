@@ -1,12 +1,14 @@
 //! The `hil` figure: for every compared channel, trace and twin against trace time, the
-//! tolerance band of each hold (and each window of a ramp) shaded around the trace's mean.
+//! tolerance band of each hold (and each window of a ramp) shaded around the trace's mean;
+//! then, for every channel with a ramp's quasi-steady curve, trace and twin bin means
+//! against the input's setting, each bin's band shaded.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::compare::Comparison;
+use super::compare::{Comparison, CurveBin, WindowStats};
 use super::trace::{Quantity, Series, Trace};
 use crate::BridgeError;
 
@@ -54,7 +56,15 @@ pub fn draw(
         .into_iter()
         .filter(|q| trace.series.contains_key(q) && twin.contains_key(q))
         .collect();
-    let rows = shown.len().div_ceil(2).max(1);
+    // A ramp's quasi-steady curves: one more panel per channel that has one.
+    let curved: Vec<(Quantity, &[CurveBin])> = shown
+        .iter()
+        .filter_map(|q| {
+            let bins = comparison.curves.get(q.key())?;
+            (!bins.is_empty()).then_some((*q, bins.as_slice()))
+        })
+        .collect();
+    let rows = (shown.len() + curved.len()).div_ceil(2).max(1);
     let root = BitMapBackend::new(path, (1600, 120 + 330 * rows as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
     let root = root
@@ -154,5 +164,104 @@ pub fn draw(
                 .map_err(|e| plot_err(path, e))?;
         }
     }
+    for ((q, bins), panel) in curved.iter().zip(panels.iter().skip(shown.len())) {
+        let verdict = comparison.channels.get(q.key()).map_or("", |v| v.verdict);
+        draw_curve(
+            path,
+            panel,
+            *q,
+            bins,
+            verdict,
+            (trace_colour, twin_colour, band_colour),
+        )?;
+    }
     root.present().map_err(|e| plot_err(path, e))
+}
+
+/// One channel's quasi-steady curves: trace and twin bin means against the input's setting,
+/// each bin's band shaded around the trace's mean.
+fn draw_curve(
+    path: &Path,
+    panel: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    q: Quantity,
+    bins: &[CurveBin],
+    verdict: &str,
+    (trace_colour, twin_colour, band_colour): (RGBColor, RGBColor, RGBColor),
+) -> Result<(), BridgeError> {
+    let (scale, label) = display(q);
+    let input = bins[0].input;
+    let (input_scale, input_label) = if input == "load" {
+        (1e-3, "load setting (kPa)")
+    } else {
+        (1.0, "speed setting (m/s)")
+    };
+    let centre = |b: &CurveBin| 0.5 * (b.input_from + b.input_to) * input_scale;
+    let bands: Vec<(f64, f64, f64, f64)> = bins
+        .iter()
+        .filter_map(|b| {
+            let (m, w) = (b.trace?.mean, b.band?);
+            Some((
+                b.input_from * input_scale,
+                b.input_to * input_scale,
+                (m - w) * scale,
+                (m + w) * scale,
+            ))
+        })
+        .collect();
+    let means = |side: fn(&CurveBin) -> Option<WindowStats>| -> Vec<(f64, f64)> {
+        bins.iter()
+            .filter_map(|b| Some((centre(b), side(b)?.mean * scale)))
+            .filter(|(_, v)| v.is_finite())
+            .collect()
+    };
+    let (a, b) = (means(|b| b.trace), means(|b| b.twin));
+    let (x0, x1) = bins
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), b| {
+            (
+                lo.min(b.input_from * input_scale),
+                hi.max(b.input_to * input_scale),
+            )
+        });
+    let (lo, hi) = a
+        .iter()
+        .chain(&b)
+        .map(|p| p.1)
+        .chain(bands.iter().flat_map(|b| [b.2, b.3]))
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !(lo.is_finite() && hi.is_finite() && x1 > x0) {
+        return Ok(());
+    }
+    let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
+    let mut chart = ChartBuilder::on(panel)
+        .caption(
+            format!("{label} against the {input}: {verdict}"),
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(input_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .draw_series(bands.iter().map(|(x0, x1, y0, y1)| {
+            Rectangle::new([(*x0, *y0), (*x1, *y1)], band_colour.mix(0.2).filled())
+        }))
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .draw_series(a.iter().map(|p| Circle::new(*p, 4, trace_colour.filled())))
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .draw_series(b.iter().map(|p| Circle::new(*p, 4, twin_colour.filled())))
+        .map_err(|e| plot_err(path, e))?;
+    Ok(())
 }
