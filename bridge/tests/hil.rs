@@ -510,3 +510,388 @@ fn bad_input_is_refused_before_any_dds() {
     assert!(stderr(&o).contains("cell.length_m"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run log of the surrogate tier on the small scene (thousands of times real time, with the
+/// particle twin's noise) driven by `setting_at` (of `kind`, at each sample's start, sent
+/// then, as a controller would): its setpoints (time, value) and samples. No DDS: the engine
+/// runs here, and the log is written as the node writes one (each setpoint at the sim time it
+/// takes effect).
+fn surrogate_run(
+    duration_s: f64,
+    kind: twin::SetpointKind,
+    setting_at: impl Fn(f64) -> f64,
+) -> (twin::Scene, Vec<(f64, f64)>, Vec<twin::DaqSample>) {
+    let scene =
+        bridge::scene_file::load_scene(Some(&root().join("scenes/small.toml")), &[]).unwrap();
+    let tier = bridge::tiers::TierArgs {
+        tier: Some(bridge::tiers::TierName::Surrogate),
+        calibration: None,
+    };
+    let (mut engine, _) = tier
+        .engine(&scene, bridge::tiers::TierName::Surrogate, None)
+        .unwrap();
+    let sample_s = scene.measure.sample_s;
+    let count = (duration_s / sample_s).round() as usize;
+    let (mut setpoints, mut samples) = (Vec::new(), Vec::new());
+    for k in 0..count {
+        let t = k as f64 * sample_s;
+        let value = setting_at(t);
+        if setpoints.last().is_none_or(|(_, v)| *v != value) {
+            engine.apply(kind, value).unwrap();
+            setpoints.push((t, value));
+        }
+        samples.push(loop {
+            if let Some(s) = engine.step() {
+                break s;
+            }
+        });
+    }
+    (scene, setpoints, samples)
+}
+
+fn write_run_log(
+    path: &Path,
+    scene: &twin::Scene,
+    kind: twin::SetpointKind,
+    setpoints: &[(f64, f64)],
+    samples: &[twin::DaqSample],
+) {
+    use bridge::mcap_log::{sim_log_time_ns, McapLog, RunInfo};
+    let info = RunInfo::new(scene, "fast", msgs::channels::DEFAULT_NAMESPACE, true).unwrap();
+    let mut log = McapLog::create(path, &info).unwrap();
+    let geometry = bridge::wire::WireGeometry::from_scene(scene);
+    let mut pending = setpoints.iter().peekable();
+    for s in samples {
+        while let Some((t, v)) = pending.next_if(|(t, _)| *t < s.time_s) {
+            let (id, message) = bridge::wire::setpoint_message(&twin::Setpoint {
+                kind,
+                value: *v,
+                stamp_ns: (t * 1e9).round() as i64,
+            });
+            log.write_raw(id, sim_log_time_ns(*t), 0, &message.to_cdr().unwrap())
+                .unwrap();
+        }
+        log.write_daq(&bridge::wire::daq_messages(s, &geometry), 0)
+            .unwrap();
+    }
+    log.finish().unwrap();
+}
+
+/// `hil --trace TRACE --compare-log TWIN`, its report and its output.
+fn judge(dir: &Path, trace: &Path, twin: &Path, extra: &[&str]) -> (Output, Value) {
+    let r = dir.join("report.json");
+    let _ = std::fs::remove_file(&r);
+    let mut args = vec![
+        "hil",
+        "--trace",
+        s(trace),
+        "--compare-log",
+        s(twin),
+        "--report",
+        s(&r),
+    ];
+    args.extend(extra);
+    let o = sheartwin(&args, 0);
+    let report = if r.exists() { report(&r) } else { Value::Null };
+    (o, report)
+}
+
+/// A hold, a speed ramp with a new setpoint every sample, and a hold (issue 14): judged piece
+/// by piece, the holds as holds and the ramp in windows. The twin's own run log against itself
+/// is exact; its copy with the film 5 % thicker in one window of the ramp fails on the film in
+/// that window only. No DDS: the run logs are written here and judged with --compare-log.
+#[test]
+fn a_ramp_is_judged_in_windows_and_a_perturbed_window_fails_alone() {
+    let dir = scratch("ramp");
+    // Two seconds of ramp: the film's windows (about 0.11 s) come in blocks of four for
+    // its autocorrelation time, and the ramp holds four blocks.
+    let speed = |t: f64| 1.4 + 1.4 * ((t - 0.1) / 2.0).clamp(0.0, 1.0);
+    let (scene, setpoints, samples) = surrogate_run(2.2, twin::SetpointKind::Speed, speed);
+    let log = dir.join("ramp.mcap");
+    write_run_log(
+        &log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &samples,
+    );
+
+    let png = dir.join("ramp.png");
+    let (o, r) = judge(&dir, &log, &log, &["--plot", s(&png)]);
+    // Time panels with the windows' bands, and a curve panel for every output.
+    let figure = std::fs::read(&png).unwrap();
+    assert!(figure.starts_with(b"\x89PNG") && figure.len() > 20_000);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("2 holds and a ramp judged in windows"),
+        "{}",
+        stderr(&o)
+    );
+    let kinds: Vec<&str> = r["pieces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["hold", "ramp", "hold"]);
+    assert_eq!(r["pieces"][1]["varies"], serde_json::json!(["speed"]));
+    assert_eq!(r["segments"].as_array().unwrap().len(), 2);
+    assert_eq!(r["followed_inputs"], true);
+    for c in CHANNELS {
+        let v = &r["channels"][c];
+        assert_eq!(v["verdict"], "pass", "{c}: {v}");
+        assert_eq!(v["exact"], true, "{c}");
+        // The speed drives the ramp: every other channel has a curve against it.
+        let comparisons = if c == "trough_speed_m_s" {
+            serde_json::json!(["holds", "windows"])
+        } else {
+            serde_json::json!(["holds", "windows", "curve", "lag"])
+        };
+        assert_eq!(v["comparisons"], comparisons, "{c}");
+        if c != "trough_speed_m_s" {
+            let bins = r["curves"][c].as_array().unwrap();
+            assert_eq!(bins.len(), 8, "{c}: {bins:?}");
+            assert!(bins.iter().all(|b| b["pass"] == true), "{c}: {bins:?}");
+            // From the ramp's first setting to its last, a step from each hold's.
+            assert!((bins[0]["input_from"].as_f64().unwrap() - 1.4007).abs() < 1e-9);
+            assert!((bins[7]["input_to"].as_f64().unwrap() - 2.7993).abs() < 1e-9);
+            // Its own deviations from the curve: the same, at lag 0.
+            assert_eq!(r["lags"][c][0]["estimate"]["lag_s"], 0.0, "{c}");
+        }
+        let windows = r["windows"][c].as_array().unwrap();
+        // Every window judged: each has its effective samples (10 by default) on both sides.
+        assert!(windows.len() >= 2, "{c}: {windows:?}");
+        for w in windows {
+            assert_eq!(w["pass"], true, "{c}: {w}");
+            assert!(
+                w["trace"]["effective_samples"].as_f64().unwrap() >= 10.0,
+                "{c}: {w}"
+            );
+        }
+    }
+
+    // The film 5 % thicker in the ramp's second window.
+    let film = &r["windows"]["film_thickness_m"][1];
+    let (from_s, to_s) = (
+        film["start_s"].as_f64().unwrap(),
+        film["end_s"].as_f64().unwrap(),
+    );
+    let half = 0.5 * scene.measure.sample_s;
+    let perturbed: Vec<twin::DaqSample> = samples
+        .iter()
+        .map(|s| {
+            let mut s = *s;
+            let centre = s.time_s - half;
+            if centre >= from_s && centre < to_s {
+                s.film_thickness_m *= 1.05;
+            }
+            s
+        })
+        .collect();
+    let perturbed_log = dir.join("perturbed.mcap");
+    write_run_log(
+        &perturbed_log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &perturbed,
+    );
+    let (o, r) = judge(&dir, &perturbed_log, &log, &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("hil: FAIL: film_thickness_m (windows ["),
+        "{}",
+        stderr(&o)
+    );
+    for c in CHANNELS {
+        let expected = if c == "film_thickness_m" {
+            "fail"
+        } else {
+            "pass"
+        };
+        assert_eq!(r["channels"][c]["verdict"], expected, "{c}");
+    }
+    assert_eq!(
+        r["channels"]["film_thickness_m"]["failed_segments"],
+        serde_json::json!([])
+    );
+    // The perturbed trace's windows need not be the unperturbed run's (its film's deviations
+    // are correlated across the steps of the perturbation): a window clear of the perturbed
+    // span passes, one mostly in it fails.
+    let windows = r["windows"]["film_thickness_m"].as_array().unwrap();
+    let mut failed = 0;
+    for w in windows {
+        let (a, b) = (w["start_s"].as_f64().unwrap(), w["end_s"].as_f64().unwrap());
+        let overlap_s = (b.min(to_s) - a.max(from_s)).max(0.0);
+        if overlap_s == 0.0 {
+            assert_eq!(w["pass"], true, "{w}");
+        } else if overlap_s > 0.5 * (b - a) {
+            assert_eq!(w["pass"], false, "{w}");
+        }
+        failed += usize::from(w["pass"] == false);
+    }
+    assert!((1..=2).contains(&failed), "{windows:?}");
+    // On the curve: the bins of the speeds the perturbed span ramped through, and no other.
+    let (speed_from, speed_to) = (speed(from_s), speed(to_s));
+    let bins = r["curves"]["film_thickness_m"].as_array().unwrap();
+    assert!(bins.iter().any(|b| b["pass"] == false), "{bins:?}");
+    for b in bins.iter().filter(|b| b["pass"] == false) {
+        let (a, z) = (
+            b["input_from"].as_f64().unwrap(),
+            b["input_to"].as_f64().unwrap(),
+        );
+        assert!(a < speed_to && z > speed_from, "{b}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A sine sweep of the speed (2 to 8 Hz): no hold at all, so the whole trace is one ramp;
+/// its self-comparison is exact, at lag 0, with a warning that the sweep outruns the film.
+/// Its copy with the outputs delayed has that lag. A spec asking more effective samples than
+/// the trace has judges nothing, and a spec with an unknown way of judging is refused: bad
+/// input (exit 2).
+#[test]
+fn a_sine_sweep_is_one_ramp_and_bad_window_specs_are_refused() {
+    let dir = scratch("sweep");
+    let sweep = |t: f64| {
+        let phase = 2.0 * std::f64::consts::PI * (2.0 * t + 0.5 * 12.0 * t * t);
+        2.1 + 0.6 * phase.sin()
+    };
+    let (scene, setpoints, samples) = surrogate_run(0.5, twin::SetpointKind::Speed, sweep);
+    let log = dir.join("sweep.mcap");
+    write_run_log(
+        &log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &samples,
+    );
+    let (o, r) = judge(&dir, &log, &log, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(r["pieces"].as_array().unwrap().len(), 1, "{}", r["pieces"]);
+    assert_eq!(r["segments"], serde_json::json!([]));
+    // The trough speed follows the sweep without noise: its deviations from each window's
+    // line are the sine's curvature, correlated over the whole sweep, so it is not judged
+    // in windows (it is the input, and followed_inputs checks it sample by sample).
+    assert_eq!(r["followed_inputs"], true);
+    for c in CHANNELS {
+        let v = &r["channels"][c];
+        let expected = if c == "trough_speed_m_s" {
+            "not judged"
+        } else {
+            "pass"
+        };
+        assert_eq!(v["verdict"], expected, "{c}: {v}");
+        assert_eq!(v["exact"], true, "{c}");
+        let comparisons = if c == "trough_speed_m_s" {
+            serde_json::json!(["windows"])
+        } else {
+            serde_json::json!(["windows", "curve", "lag"])
+        };
+        assert_eq!(v["comparisons"], comparisons, "{c}");
+    }
+    // The sweep passes every speed many times: the curve's bins pool those passes.
+    let bins = r["curves"]["lid_shear_stress_pa"].as_array().unwrap();
+    assert!(bins.iter().all(|b| b["pass"] == true), "{bins:?}");
+    let windows = r["windows"]["lid_shear_stress_pa"].as_array().unwrap();
+    assert!(windows.len() >= 10, "{windows:?}");
+    // At 8 Hz the speed crosses a bin (0.15 m/s) in 5 ms, about the film's correlation time.
+    assert!(
+        stderr(&o).contains("warning: film_thickness_m: ramp 0 is faster than the bed settles"),
+        "{}",
+        stderr(&o)
+    );
+
+    // The trace's outputs 5 samples late (its inputs, and its trough speed, on time): the
+    // twin leads it by 5 ms on every output, and a spec allowing the film 2 ms of lag (plus
+    // two uncertainties) fails it there alone.
+    const DELAY: usize = 5;
+    let delayed: Vec<twin::DaqSample> = (0..samples.len())
+        .map(|k| twin::DaqSample {
+            time_s: samples[k].time_s,
+            trough_speed_m_s: samples[k].trough_speed_m_s,
+            ..samples[k.saturating_sub(DELAY)]
+        })
+        .collect();
+    let delayed_log = dir.join("delayed.mcap");
+    write_run_log(
+        &delayed_log,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &delayed,
+    );
+    let lag_spec = dir.join("lag.toml");
+    std::fs::write(
+        &lag_spec,
+        "[channels.film_thickness_m]\nband_rel = 1.0\nspread_k = 2.0\nlag_s = 0.002\n\
+         [channels.lid_shear_stress_pa]\nband_rel = 1.0\n",
+    )
+    .unwrap();
+    let (o, r) = judge(&dir, &delayed_log, &log, &["--tolerance", s(&lag_spec)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("hil: FAIL: film_thickness_m (lags [0])"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(r["channels"]["lid_shear_stress_pa"]["verdict"], "pass");
+    for c in ["film_thickness_m", "lid_shear_stress_pa"] {
+        let e = &r["lags"][c][0]["estimate"];
+        let (lag_s, uncertainty_s) = (
+            e["lag_s"].as_f64().unwrap(),
+            e["uncertainty_s"].as_f64().unwrap(),
+        );
+        assert!((lag_s + 0.005).abs() <= uncertainty_s + 5e-4, "{c}: {e}");
+    }
+    let spec = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(
+            &p,
+            format!("{text}[channels.film_thickness_m]\nband_rel = 0.01\n"),
+        )
+        .unwrap();
+        p
+    };
+    let greedy = spec("greedy.toml", "window_effective_samples = 100000\n");
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&greedy)]);
+    common::assert_refused(&o, &["nothing to judge", "100000 effective trace samples"]);
+    let unknown = spec("unknown.toml", "judge = \"ramps\"\n");
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&unknown)]);
+    common::assert_refused(&o, &["unknown.toml", "judge"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A load ramp (2.5 to 10 kPa at the scene's 2 m/s): the curves are against the load, and
+/// the lid's normal stress, which follows it, has one too. A spec that judges holds alone
+/// leaves the ramp unjudged, as before ramps were: nothing to judge.
+#[test]
+fn a_load_ramp_has_curves_against_the_load_and_holds_alone_judge_nothing() {
+    let dir = scratch("load");
+    // Two seconds: the film's bins (250 samples) hold their 10 effective samples.
+    let load = |t: f64| 2500.0 + 7500.0 * (t / 2.0).clamp(0.0, 1.0);
+    let (scene, setpoints, samples) = surrogate_run(2.0, twin::SetpointKind::Load, load);
+    let log = dir.join("load.mcap");
+    write_run_log(&log, &scene, twin::SetpointKind::Load, &setpoints, &samples);
+    let (o, r) = judge(&dir, &log, &log, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(r["pieces"][0]["varies"], serde_json::json!(["load"]));
+    for c in CHANNELS {
+        let bins = r["curves"][c].as_array().unwrap();
+        assert_eq!(bins.len(), 8, "{c}");
+        assert!(
+            bins.iter()
+                .all(|b| b["input"] == "load" && b["pass"] == true),
+            "{c}: {bins:?}"
+        );
+    }
+    let holds = dir.join("holds.toml");
+    std::fs::write(
+        &holds,
+        "judge = \"holds\"\n[channels.film_thickness_m]\nband_rel = 0.01\n",
+    )
+    .unwrap();
+    let (o, _) = judge(&dir, &log, &log, &["--tolerance", s(&holds)]);
+    common::assert_refused(&o, &["nothing to judge", "two trace samples in any hold"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
