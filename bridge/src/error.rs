@@ -49,6 +49,10 @@ pub enum BridgeError {
     /// `sheartwin hil`: the twin node process could not start or did not end well.
     #[error("the twin node: {0}")]
     Node(String),
+
+    /// A streamed run whose inputs are not all shown to have taken effect at their stamps.
+    #[error("the twin node acknowledged {received} of {sent} setpoints in its last diagnostics, {late} of them after their stamps: not every input took effect when the trace says; no verdict")]
+    SetpointsNotProven { sent: u64, received: u64, late: u64 },
     /// A signal stopped a command before its job was done; `what` says what it left.
     #[error("interrupted by {}: {what}", signal.name())]
     Interrupted {
@@ -81,7 +85,8 @@ impl BridgeError {
             | BridgeError::Thread { .. }
             | BridgeError::ThreadEnded(_)
             | BridgeError::LockPoisoned(_)
-            | BridgeError::Node(_) => 1,
+            | BridgeError::Node(_)
+            | BridgeError::SetpointsNotProven { .. } => 1,
         }
     }
 }

@@ -325,6 +325,57 @@ fn hil_starts_the_twin_from_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A trace with a speed setpoint at every one of 10 000 samples (issue 14), run end to end
+/// over ROS 2 on the surrogate tier: far more setpoints than a setpoint topic's keep-last
+/// depth, so they must stream ahead of the twin. The twin's own log then shows every one of
+/// them taking effect at its stamp (`--compare-log` checks each input at its twin time), and
+/// every sample arrived.
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn a_trace_with_ten_thousand_setpoints_streams_and_each_takes_effect_at_its_stamp() {
+    common::require_private_netns();
+    let dir = scratch("stream");
+    // Within the surrogate's calibrated envelope (1.4 to 2.8 m/s on the small scene).
+    let speed = |t: f64| 1.4 + 1e-4 * (t / 1e-3).round();
+    let (scene, setpoints, samples) = surrogate_run(10.0, twin::SetpointKind::Speed, speed);
+    assert_eq!(setpoints.len(), 10_000);
+    let trace = dir.join("ramp.mcap");
+    write_run_log(
+        &trace,
+        &scene,
+        twin::SetpointKind::Speed,
+        &setpoints,
+        &samples,
+    );
+    let (r, run) = (dir.join("r.json"), dir.join("run.mcap"));
+    let o = sheartwin(
+        &[
+            "hil",
+            "--trace",
+            s(&trace),
+            "--tier",
+            "surrogate",
+            "--report",
+            s(&r),
+            "--mcap",
+            s(&run),
+        ],
+        64,
+    );
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let report = report(&r);
+    assert_eq!(report["inputs"].as_array().unwrap().len(), 10_000);
+    assert_eq!(report["twin"]["samples_expected"], 10_000);
+    for c in CHANNELS {
+        assert_eq!(report["twin"]["samples_received"][c], 10_000, "{c}");
+    }
+    // The node's own record: each of the 10 000 setpoints at its twin time, to a sample.
+    let (o, judged) = judge(&dir, &trace, &run, &[]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert_eq!(judged["inputs"].as_array().unwrap().len(), 10_000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// SIGTERM to `hil` while the twin runs: the node is stopped and finishes its log, the
 /// temporary scene file is removed, no node is left behind, and hil says it was
 /// interrupted (exit 143), with no verdict (issue 17 items 2 and 5).

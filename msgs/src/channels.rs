@@ -315,7 +315,7 @@ pub const CHANNELS: &[Channel] = &[
         frame: "",
         rate: Rate::WallHz(1.0),
         qos: Qos::DIAGNOSTICS,
-        meaning: "one status `sheartwin: simulation` (hardware_id = node name): real-time factor, particle-steps/s, sim time, refused setpoints and the last reason, dropped samples, stability warnings, behind real time, the tier with its measured real-time factor and stated error, and for the particle tier the solver's convergence over the last second (`solver.*` keys, as in the [MCAP record](mcap.md#layout)) (level WARN while any warning, a new refusal, or behind real time)",
+        meaning: "one status `sheartwin: simulation` (hardware_id = node name): real-time factor, particle-steps/s, sim time, setpoints received, received late (after their stamp) and refused with the last reason, dropped samples, stability warnings, behind real time, the tier with its measured real-time factor and stated error, and for the particle tier the solver's convergence over the last second (`solver.*` keys, as in the [MCAP record](mcap.md#layout)) (level WARN while any warning, a new refusal, or behind real time)",
         mirrors: "none (health)",
     },
     Channel {

@@ -1,7 +1,9 @@
 //! The rig controller: starts the twin as a ROS 2 node in its own process (`sheartwin run`,
-//! paused), sends it every setpoint of the trace stamped with the sim time at which it takes
-//! effect, waits until the node has them all (its diagnostics count them), resumes it and
-//! records its channels over ROS 2 until the run ends. Nothing here knows the physics.
+//! paused), sends it the trace's first setpoints, each stamped with the sim time at which it
+//! takes effect, waits until the node has them (its diagnostics count them), resumes it and
+//! records its channels over ROS 2 until the run ends, streaming the rest of the setpoints
+//! ahead of the twin's sim time ([`SetpointStream`]). The node's last diagnostics prove that
+//! every setpoint arrived before its stamp. Nothing here knows the physics.
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
@@ -14,7 +16,7 @@ use futures::StreamExt;
 use msgs::channels::{ChannelId, CHANNELS};
 use msgs::types::{DiagnosticArray, Time, TriggerRequest, TriggerResponse};
 use msgs::AnyMessage;
-use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName};
+use ros2_client::{Name, NodeName, NodeOptions, Publisher, ServiceMapping, ServiceTypeName};
 use twin::{Setpoint, SetpointKind};
 
 use super::trace::{is_compared, quantities, Quantity, Series};
@@ -51,6 +53,67 @@ pub struct RigRecord {
     pub series: BTreeMap<Quantity, Series>,
     /// Wall time from resume to the end of the run.
     pub wall_s: f64,
+}
+
+/// Setpoints of one kind sent ahead of the twin's sim time at most: half the setpoint topics'
+/// keep-last depth, so that the DDS writer never overwrites a sample the node has not read,
+/// however long the trace.
+pub const SETPOINTS_AHEAD: usize = msgs::channels::Qos::SETPOINT.depth / 2;
+
+/// The plan's setpoints, kind by kind in stamp order, released as the twin's sim time comes
+/// within [`SETPOINTS_AHEAD`] setpoints of them. Pure: the controller feeds it sim times.
+#[derive(Debug, Clone)]
+pub struct SetpointStream {
+    /// Per kind: its setpoints (value, stamp s) in stamp order, and how many are released.
+    kinds: Vec<(SetpointKind, Vec<(f64, f64)>, usize)>,
+}
+
+impl SetpointStream {
+    pub fn new(setpoints: &[(SetpointKind, f64, f64)]) -> Self {
+        let kinds = SetpointKind::ALL
+            .into_iter()
+            .map(|kind| {
+                let mut of_kind: Vec<(f64, f64)> = setpoints
+                    .iter()
+                    .filter(|s| s.0 == kind)
+                    .map(|s| (s.1, s.2))
+                    .collect();
+                // Stable: equal stamps keep the plan's order, as the node's queue does.
+                of_kind.sort_by(|a, b| a.1.total_cmp(&b.1));
+                (kind, of_kind, 0)
+            })
+            .collect();
+        SetpointStream { kinds }
+    }
+
+    /// The setpoints to send now, with the twin at sim time `time_s` (`f64::NEG_INFINITY`
+    /// before it starts): of each kind, the next ones until [`SETPOINTS_AHEAD`] released
+    /// ones are stamped after `time_s`.
+    pub fn release(&mut self, time_s: f64) -> Vec<(SetpointKind, f64, f64)> {
+        let mut out = Vec::new();
+        for (kind, of_kind, released) in &mut self.kinds {
+            let due = of_kind[..*released].partition_point(|s| s.1 <= time_s);
+            let ahead = *released - due;
+            let more = SETPOINTS_AHEAD
+                .saturating_sub(ahead)
+                .min(of_kind.len() - *released);
+            out.extend(
+                of_kind[*released..*released + more]
+                    .iter()
+                    .map(|&(value, at_s)| (*kind, value, at_s)),
+            );
+            *released += more;
+        }
+        out
+    }
+
+    pub fn released(&self) -> usize {
+        self.kinds.iter().map(|k| k.2).sum()
+    }
+
+    pub fn total(&self) -> usize {
+        self.kinds.iter().map(|k| k.1.len()).sum()
+    }
 }
 
 /// How long the node may take to appear and match (a cold start of DDS discovery).
@@ -142,12 +205,80 @@ async fn while_alive<T>(
     }
 }
 
-fn received_setpoints(d: &DiagnosticArray) -> Option<u64> {
+/// A count the node's diagnostics report (`received_setpoints`, `late_setpoints`).
+fn diagnostic_count(d: &DiagnosticArray, key: &str) -> Option<u64> {
     d.status
         .iter()
         .flat_map(|s| &s.values)
-        .find(|kv| kv.key == "received_setpoints")
+        .find(|kv| kv.key == key)
         .and_then(|kv| kv.value.parse().ok())
+}
+
+/// Setpoints received and received late, as the node's latest diagnostics count them.
+type Acknowledged = Arc<Mutex<(u64, u64)>>;
+
+async fn acknowledgements(sub: &dyn AnySubscription, into: &Acknowledged) {
+    let mut stream = sub.messages();
+    while let Some(r) = stream.next().await {
+        if let Ok(AnyMessage::DiagnosticArray(d)) = r {
+            let counts = (
+                diagnostic_count(&d, "received_setpoints"),
+                diagnostic_count(&d, "late_setpoints"),
+            );
+            if let (Some(received), Some(late), Ok(mut a)) = (counts.0, counts.1, into.lock()) {
+                *a = (received, late);
+            }
+        }
+    }
+}
+
+fn send(
+    setpoints_out: &[(ChannelId, Publisher<AnyMessage>)],
+    batch: &[(SetpointKind, f64, f64)],
+) -> Result<(), BridgeError> {
+    for &(kind, value, at_s) in batch {
+        let (id, m) = wire::setpoint_message(&Setpoint {
+            kind,
+            value,
+            stamp_ns: Time::from_s(at_s).as_ns(),
+        });
+        let sent = setpoints_out
+            .iter()
+            .find(|(c, _)| *c == id)
+            .is_some_and(|(_, p)| publish(p, id, m));
+        if !sent {
+            return Err(BridgeError::Ros {
+                what: format!("{} setpoint {value}", kind.name()),
+                reason: "not sent (the DDS writer refused it)".into(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Sends the rest of the stream as the twin's `/clock` advances; then waits for ever.
+async fn stream_setpoints(
+    clock: &dyn AnySubscription,
+    setpoints_out: &[(ChannelId, Publisher<AnyMessage>)],
+    stream: &Mutex<SetpointStream>,
+) -> Result<(), BridgeError> {
+    let mut ticks = clock.messages();
+    while let Some(r) = ticks.next().await {
+        let Ok(AnyMessage::Clock(c)) = r else {
+            continue;
+        };
+        let batch = {
+            let mut s = stream
+                .lock()
+                .map_err(|_| BridgeError::LockPoisoned("setpoint stream"))?;
+            if s.released() == s.total() {
+                break;
+            }
+            s.release(c.clock.as_s())
+        };
+        send(setpoints_out, &batch)?;
+    }
+    futures::future::pending().await
 }
 
 type Sink = Arc<Mutex<BTreeMap<Quantity, Series>>>;
@@ -191,6 +322,7 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
             .map(|c| Ok((c.id, subscription(&mut node, ns, c.id)?)))
             .collect::<Result<Vec<_>, BridgeError>>()?;
         let diagnostics = subscription(&mut node, ns, ChannelId::Diagnostics)?;
+        let clock = subscription(&mut node, ns, ChannelId::Clock)?;
         let resume_name = format!("{}/resume", ns.trim_end_matches('/'));
         let resume = node
             .create_client::<TriggerRequest, TriggerResponse>(
@@ -258,6 +390,7 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
                     compared.iter().map(|(_, s)| s.wait_for_publisher(&node))
                 ),
                 diagnostics.wait_for_publisher(&node),
+                clock.wait_for_publisher(&node),
                 resume.wait_for_service(&node),
             );
             // We have seen the node's writers; give its side time to see our readers, or
@@ -273,31 +406,17 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
         )
         .await?;
 
-        for &(kind, value, at_s) in &plan.setpoints {
-            let (id, m) = wire::setpoint_message(&Setpoint {
-                kind,
-                value,
-                stamp_ns: Time::from_s(at_s).as_ns(),
-            });
-            let sent = setpoints_out
-                .iter()
-                .find(|(c, _)| *c == id)
-                .is_some_and(|(_, p)| publish(p, id, m));
-            if !sent {
-                return Err(BridgeError::Ros {
-                    what: format!("{} setpoint {value}", kind.name()),
-                    reason: "not sent (the DDS writer refused it)".into(),
-                });
-            }
-        }
-        // Resume only once the node has every setpoint: a stamp is exact only if it arrives
-        // before its step.
-        let expected = plan.setpoints.len() as u64;
+        // The first setpoints before the twin starts; the rest as it runs.
+        let mut stream = SetpointStream::new(&plan.setpoints);
+        send(&setpoints_out, &stream.release(f64::NEG_INFINITY))?;
+        // Resume only once the node has them: a stamp is exact only if it arrives before its
+        // step.
+        let expected = stream.released() as u64;
         let handshake = async {
             let mut stream = diagnostics.messages();
             while let Some(r) = stream.next().await {
                 if let Ok(AnyMessage::DiagnosticArray(d)) = r {
-                    if received_setpoints(&d).is_some_and(|n| n >= expected) {
+                    if diagnostic_count(&d, "received_setpoints").is_some_and(|n| n >= expected) {
                         return;
                     }
                 }
@@ -329,11 +448,17 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
         let resumed = Instant::now();
 
         let sink: Sink = Arc::default();
-        let listen = futures::future::join_all(
-            compared
-                .iter()
-                .map(|(id, s)| record(s.as_ref(), *id, &sink)),
+        let acknowledged: Acknowledged = Arc::default();
+        let stream = Mutex::new(stream);
+        let listen = futures::future::join(
+            futures::future::join_all(
+                compared
+                    .iter()
+                    .map(|(id, s)| record(s.as_ref(), *id, &sink)),
+            ),
+            acknowledgements(diagnostics.as_ref(), &acknowledged),
         );
+        let streaming = stream_setpoints(clock.as_ref(), &setpoints_out, &stream);
         let ended = async {
             let status = exited(&mut child).await;
             let wall_s = resumed.elapsed().as_secs_f64();
@@ -342,6 +467,7 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
         };
         let (status, wall_s) = tokio::select! {
             _ = listen => unreachable!("subscription streams do not end"),
+            Err(e) = streaming => return Err(e),
             end = ended => end,
             signal = stop.wait() => return Err(interrupted(signal, "the end of the twin's run")),
         };
@@ -349,6 +475,20 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
             Ok(s) if s.success() => {}
             Ok(s) => return Err(BridgeError::Node(format!("failed: {s}"))),
             Err(e) => return Err(BridgeError::Node(format!("lost while waiting: {e}"))),
+        }
+        let total = stream
+            .lock()
+            .map_err(|_| BridgeError::LockPoisoned("setpoint stream"))?
+            .total() as u64;
+        let (received, late) = *acknowledged
+            .lock()
+            .map_err(|_| BridgeError::LockPoisoned("acknowledgements"))?;
+        if received != total || late > 0 {
+            return Err(BridgeError::SetpointsNotProven {
+                sent: total,
+                received,
+                late,
+            });
         }
         let series = std::mem::take(
             &mut *sink
@@ -359,4 +499,67 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
     })?;
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(record)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ramp with a speed setpoint every millisecond (10 000 of them) and a few loads, fed
+    /// the twin's clock a millisecond at a time: never more than the window of a kind ahead of
+    /// the clock, every setpoint released before the clock reaches its stamp, all of them in
+    /// the end, each kind in stamp order.
+    #[test]
+    fn a_long_plan_streams_within_the_window_and_ahead_of_the_clock() {
+        let mut plan: Vec<_> = (0..10_000)
+            .map(|k| (SetpointKind::Speed, 1.0 + k as f64 * 1e-4, k as f64 * 1e-3))
+            .collect();
+        plan.extend([0.0, 4.0, 8.0].map(|t| (SetpointKind::Load, 5000.0 + t, t)));
+        let mut stream = SetpointStream::new(&plan);
+        let mut sent = stream.release(f64::NEG_INFINITY);
+        assert_eq!(sent.len(), SETPOINTS_AHEAD + 3);
+        for k in 0..=10_000 {
+            let now_s = k as f64 * 1e-3;
+            sent.extend(stream.release(now_s));
+            for kind in SetpointKind::ALL {
+                let ahead = sent.iter().filter(|s| s.0 == kind && s.2 > now_s).count();
+                assert!(
+                    ahead <= SETPOINTS_AHEAD,
+                    "{kind:?} at {now_s} s: {ahead} ahead"
+                );
+                let due = plan.iter().filter(|s| s.0 == kind && s.2 <= now_s).count();
+                let released = sent.iter().filter(|s| s.0 == kind && s.2 <= now_s).count();
+                assert_eq!(
+                    released, due,
+                    "{kind:?} at {now_s} s: a due setpoint unsent"
+                );
+            }
+        }
+        assert_eq!(stream.released(), plan.len());
+        assert_eq!(stream.total(), plan.len());
+        assert!(stream.release(f64::INFINITY).is_empty());
+        for kind in SetpointKind::ALL {
+            let ours: Vec<_> = sent.iter().filter(|s| s.0 == kind).collect();
+            let theirs: Vec<_> = plan.iter().filter(|s| s.0 == kind).collect();
+            assert_eq!(ours, theirs);
+        }
+    }
+
+    /// Equal stamps keep the plan's order, as the node's queue keeps arrival order: the last
+    /// one sent is the one in force.
+    #[test]
+    fn equal_stamps_keep_the_plan_order() {
+        let plan = [
+            (SetpointKind::Speed, 2.0, 0.5),
+            (SetpointKind::Speed, 1.0, 0.1),
+            (SetpointKind::Speed, 3.0, 0.5),
+        ];
+        let mut stream = SetpointStream::new(&plan);
+        let values: Vec<f64> = stream
+            .release(f64::NEG_INFINITY)
+            .iter()
+            .map(|s| s.1)
+            .collect();
+        assert_eq!(values, [1.0, 2.0, 3.0]);
+    }
 }

@@ -296,6 +296,7 @@ fn diagnostics(
                 kv("pace", pace.to_string()),
                 kv("paused", s.paused.to_string()),
                 kv("received_setpoints", s.received.to_string()),
+                kv("late_setpoints", s.late.to_string()),
                 kv("refused_setpoints", s.refused.to_string()),
                 kv("last_refusal", s.last_refusal.clone().unwrap_or_default()),
                 kv("dropped_samples", s.dropped_samples.to_string()),

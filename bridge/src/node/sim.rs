@@ -56,6 +56,9 @@ pub struct Stats {
     pub particle_steps_per_s: Option<f64>,
     /// Setpoints received so far (accepted or not): a controller's handshake.
     pub received: u64,
+    /// Setpoints received after the sim time of their stamp had passed, so applied at the
+    /// next period instead: a controller streaming a trace fell behind the twin.
+    pub late: u64,
     pub refused: u64,
     pub last_refusal: Option<String>,
     pub dropped_samples: u64,
@@ -132,6 +135,7 @@ struct Sim {
     /// Pacing anchor: wall instant and sim time that correspond.
     anchor: (Instant, f64),
     received: u64,
+    late: u64,
     refused: u64,
     last_refusal: Option<String>,
     dropped: u64,
@@ -160,6 +164,7 @@ pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
         paused,
         stop: false,
         received: 0,
+        late: 0,
         refused: 0,
         last_refusal: None,
         dropped: 0,
@@ -172,6 +177,8 @@ pub fn run(config: SimConfig, mut engine: Box<dyn Engine>, io: Channels) {
     // In the engine's own context (the particle twin's pool): no step pays for a hand-over
     // between threads.
     engine.within(&mut |engine| sim.main_loop(engine));
+    // A last report, so a controller's handshake sees every setpoint the run received.
+    sim.report(engine.as_ref());
     let wall_s = sim.run_started.elapsed().as_secs_f64();
     let cost = sim.run_cost(engine.as_ref());
     let _ = sim.io.events.send(Event::Finished {
@@ -357,6 +364,21 @@ impl Sim {
 
     fn receive_setpoint(&mut self, s: Setpoint, wire: Vec<u8>, engine: &dyn Engine) {
         self.received += 1;
+        if s.stamp_ns > 0 && s.due_period(engine.period_s()) < engine.periods() {
+            if self.late == 0 {
+                self.log(
+                    Level::Warn,
+                    format!(
+                        "{} setpoint {} stamped {} s arrived at sim time {} s: applied at the next period (further late setpoints are counted in /diagnostics, late_setpoints)",
+                        s.kind.name(),
+                        twin::number(s.value),
+                        twin::number(s.stamp_ns as f64 * 1e-9),
+                        twin::number(engine.time_s())
+                    ),
+                );
+            }
+            self.late += 1;
+        }
         let time_s = match self.queue.submit(s, engine) {
             Ok(due_s) => due_s,
             Err(refusal) => {
@@ -421,6 +443,7 @@ impl Sim {
             real_time_factor,
             particle_steps_per_s: cost.since(&cost0).particle_steps.map(|n| n / wall_s),
             received: self.received,
+            late: self.late,
             refused: self.refused,
             last_refusal: self.last_refusal.clone(),
             dropped_samples: self.dropped,
