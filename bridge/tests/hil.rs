@@ -327,9 +327,10 @@ fn hil_starts_the_twin_from_a_checkpoint() {
 
 /// A trace with a speed setpoint at every one of 10 000 samples (issue 14), run end to end
 /// over ROS 2 on the surrogate tier: far more setpoints than a setpoint topic's keep-last
-/// depth, so they must stream ahead of the twin. The twin's own log then shows every one of
-/// them taking effect at its stamp (`--compare-log` checks each input at its twin time), and
-/// every sample arrived.
+/// depth, so they must stream ahead of the twin. Every sample arrives, the ramp is judged in
+/// windows and passes exactly (the surrogate is deterministic), and the twin's own log shows
+/// every setpoint taking effect at its stamp (`--compare-log` checks each input at its twin
+/// time).
 #[test]
 #[ignore = "DDS: run by tests/run.sh inside unshare -n"]
 fn a_trace_with_ten_thousand_setpoints_streams_and_each_takes_effect_at_its_stamp() {
@@ -362,12 +363,33 @@ fn a_trace_with_ten_thousand_setpoints_streams_and_each_takes_effect_at_its_stam
         ],
         64,
     );
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let report = report(&r);
     assert_eq!(report["inputs"].as_array().unwrap().len(), 10_000);
     assert_eq!(report["twin"]["samples_expected"], 10_000);
     for c in CHANNELS {
         assert_eq!(report["twin"]["samples_received"][c], 10_000, "{c}");
+    }
+    // Judged as a ramp, in windows, on every channel.
+    let kinds: Vec<&str> = report["pieces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["kind"].as_str().unwrap())
+        .collect();
+    assert!(kinds.contains(&"ramp"), "{kinds:?}");
+    for c in CHANNELS {
+        let windows = report["windows"][c].as_array().unwrap();
+        assert!(windows.len() >= 2, "{c}: {windows:?}");
+        // The surrogate is deterministic: the live twin is its own trace again, exactly.
+        assert_eq!(report["channels"][c]["verdict"], "pass", "{c}");
+        assert_eq!(report["channels"][c]["exact"], true, "{c}");
+        for w in windows {
+            assert!(
+                w["twin"]["effective_samples"].as_f64().unwrap() >= 10.0,
+                "{c}: {w}"
+            );
+        }
     }
     // The node's own record: each of the 10 000 setpoints at its twin time, to a sample.
     let (o, judged) = judge(&dir, &trace, &run, &[]);
