@@ -64,8 +64,15 @@ pub const SETPOINTS_AHEAD: usize = msgs::channels::Qos::SETPOINT.depth / 2;
 /// within [`SETPOINTS_AHEAD`] setpoints of them. Pure: the controller feeds it sim times.
 #[derive(Debug, Clone)]
 pub struct SetpointStream {
-    /// Per kind: its setpoints (value, stamp s) in stamp order, and how many are released.
-    kinds: Vec<(SetpointKind, Vec<(f64, f64)>, usize)>,
+    kinds: Vec<KindStream>,
+}
+
+/// One kind's setpoints (value, stamp s) in stamp order, and how many are released.
+#[derive(Debug, Clone)]
+struct KindStream {
+    kind: SetpointKind,
+    setpoints: Vec<(f64, f64)>,
+    released: usize,
 }
 
 impl SetpointStream {
@@ -80,7 +87,11 @@ impl SetpointStream {
                     .collect();
                 // Stable: equal stamps keep the plan's order, as the node's queue does.
                 of_kind.sort_by(|a, b| a.1.total_cmp(&b.1));
-                (kind, of_kind, 0)
+                KindStream {
+                    kind,
+                    setpoints: of_kind,
+                    released: 0,
+                }
             })
             .collect();
         SetpointStream { kinds }
@@ -91,28 +102,28 @@ impl SetpointStream {
     /// ones are stamped after `time_s`.
     pub fn release(&mut self, time_s: f64) -> Vec<(SetpointKind, f64, f64)> {
         let mut out = Vec::new();
-        for (kind, of_kind, released) in &mut self.kinds {
-            let due = of_kind[..*released].partition_point(|s| s.1 <= time_s);
-            let ahead = *released - due;
+        for k in &mut self.kinds {
+            let due = k.setpoints[..k.released].partition_point(|s| s.1 <= time_s);
+            let ahead = k.released - due;
             let more = SETPOINTS_AHEAD
                 .saturating_sub(ahead)
-                .min(of_kind.len() - *released);
+                .min(k.setpoints.len() - k.released);
             out.extend(
-                of_kind[*released..*released + more]
+                k.setpoints[k.released..k.released + more]
                     .iter()
-                    .map(|&(value, at_s)| (*kind, value, at_s)),
+                    .map(|&(value, at_s)| (k.kind, value, at_s)),
             );
-            *released += more;
+            k.released += more;
         }
         out
     }
 
     pub fn released(&self) -> usize {
-        self.kinds.iter().map(|k| k.2).sum()
+        self.kinds.iter().map(|k| k.released).sum()
     }
 
     pub fn total(&self) -> usize {
-        self.kinds.iter().map(|k| k.1.len()).sum()
+        self.kinds.iter().map(|k| k.setpoints.len()).sum()
     }
 }
 
