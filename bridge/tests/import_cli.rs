@@ -281,6 +281,7 @@ fn committed_traces_are_what_import_makes() {
     for file in [
         "recordings/traceA_speed_steps.mcap",
         "recordings/traceB_load_steps.mcap",
+        "recordings/traceC_speed_ramp.mcap",
         "bridge/tests/data/traceA_excerpt.mcap",
         "bridge/tests/data/traceB_excerpt.mcap",
     ] {
@@ -587,7 +588,11 @@ fn tolerance_specs_name_only_known_channels_and_keys() {
         "frictional_torque_n_m",
         "supporting_load_n",
     ];
-    for name in ["traceA_speed_steps", "traceB_load_steps"] {
+    for name in [
+        "traceA_speed_steps",
+        "traceB_load_steps",
+        "traceC_speed_ramp",
+    ] {
         let path = repo().join(format!("recordings/{name}.tolerance.toml"));
         let spec: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
         let keys: Vec<&str> = spec.keys().map(String::as_str).collect();
