@@ -268,6 +268,46 @@ pub fn qos_yaml(qos: &Qos) -> String {
     )
 }
 
+/// A ROS 2 channel as the log describes it, and the Foxglove server ([`crate::foxglove`])
+/// advertises it: topic, schema (encoding [`SCHEMA_ENCODING`], named by the type, the
+/// concatenated `.msg` texts) and rosbag2's channel metadata (`offered_qos_profiles`,
+/// `topic_type_hash`). Messages on it are [`MESSAGE_ENCODING`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Channel {
+    pub topic: String,
+    pub type_name: &'static str,
+    pub schema_text: String,
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl Ros2Channel {
+    pub fn new(topic: String, type_name: &'static str, qos: &Qos) -> Result<Self, BridgeError> {
+        let metadata = BTreeMap::from([
+            ("offered_qos_profiles".to_string(), qos_yaml(qos)),
+            ("topic_type_hash".to_string(), schema::type_hash(type_name)?),
+        ]);
+        Ok(Ros2Channel {
+            topic,
+            type_name,
+            schema_text: schema::mcap_schema(type_name)?,
+            metadata,
+        })
+    }
+
+    /// Every row of the channel table under `namespace`, in table order.
+    pub fn table(namespace: &str) -> Result<Vec<(ChannelId, Ros2Channel)>, BridgeError> {
+        CHANNELS
+            .iter()
+            .map(|c| {
+                Ok((
+                    c.id,
+                    Ros2Channel::new(c.resolve(namespace), c.type_name, &c.qos)?,
+                ))
+            })
+            .collect()
+    }
+}
+
 /// An open log over `W` (a file by default): every channel of the table registered,
 /// messages appended as they come.
 pub struct McapLog<W: Write + Seek = BufWriter<File>> {
@@ -351,26 +391,14 @@ impl<W: Write + Seek> McapLog<W> {
         };
         let mut writer = options.create(out).map_err(write_err)?;
         let mut channels = Vec::with_capacity(CHANNELS.len());
-        for c in CHANNELS {
-            let text = schema::mcap_schema(c.type_name)?;
+        for (table_id, c) in Ros2Channel::table(namespace)? {
             let schema_id = writer
-                .add_schema(c.type_name, SCHEMA_ENCODING, text.as_bytes())
+                .add_schema(c.type_name, SCHEMA_ENCODING, c.schema_text.as_bytes())
                 .map_err(write_err)?;
-            let mut metadata = BTreeMap::new();
-            metadata.insert("offered_qos_profiles".to_string(), qos_yaml(&c.qos));
-            metadata.insert(
-                "topic_type_hash".to_string(),
-                schema::type_hash(c.type_name)?,
-            );
             let id = writer
-                .add_channel(
-                    schema_id,
-                    &c.resolve(namespace),
-                    MESSAGE_ENCODING,
-                    &metadata,
-                )
+                .add_channel(schema_id, &c.topic, MESSAGE_ENCODING, &c.metadata)
                 .map_err(write_err)?;
-            channels.push((c.id, id, 0, 0));
+            channels.push((table_id, id, 0, 0));
         }
         let rosbag2 = BTreeMap::from([("ROS_DISTRO".to_string(), ROS_DISTRO.to_string())]);
         for (name, metadata) in records.into_iter().chain([(ROSBAG2_METADATA, rosbag2)]) {
