@@ -28,6 +28,9 @@ pub enum BridgeError {
     /// A ROS 2 (DDS) call failed: what was being done, and why.
     #[error("ROS 2: {what}: {reason}")]
     Ros { what: String, reason: String },
+    /// The Foxglove WebSocket server (`--foxglove`) could not start or serve.
+    #[error("Foxglove: {what}: {reason}")]
+    Foxglove { what: String, reason: String },
     /// A ROS 2 peer (the twin node, a service) did not answer in time.
     #[error("ROS 2: {what}: no answer within {limit_s} s")]
     NoAnswer { what: String, limit_s: u64 },
@@ -76,6 +79,7 @@ impl BridgeError {
             | BridgeError::McapWrite { .. }
             | BridgeError::Verdict(_)
             | BridgeError::Ros { .. }
+            | BridgeError::Foxglove { .. }
             | BridgeError::NoAnswer { .. }
             | BridgeError::ServiceRefused { .. }
             | BridgeError::Thread { .. }

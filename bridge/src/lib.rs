@@ -9,6 +9,7 @@
 //! 3. [`mcap_log`]: the run log, over any `Write + Seek`, with its reader and recovery;
 //! 4. [`node`]: `sheartwin run`, the driver loop ([`node::sim`], written against
 //!    [`twin::Engine`] only), the publish thread and the inputs, all built from the table;
+//!    [`foxglove`] serves the same channels to the Foxglove app;
 //! 5. the tools on top: [`record`], [`export`], [`import`], [`replay`], [`hil`].
 //!
 //! [`scene_file`] loads scenes, checkpoints and engines for all of them, on the tier
@@ -19,6 +20,7 @@
 pub mod calibrate;
 pub mod error;
 pub mod export;
+pub mod foxglove;
 pub mod hil;
 pub mod import;
 pub mod mcap_log;

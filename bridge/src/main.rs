@@ -188,7 +188,7 @@ fn calibrate_run(args: bridge::calibrate::CalibrateArgs) -> Result<(), BridgeErr
 }
 
 fn replay_run(args: replay::ReplayArgs) -> Result<(), BridgeError> {
-    let r = replay::run(&args)?;
+    let r = replay::run(&args, &mut |line| eprintln!("sheartwin: {line}"))?;
     match r.played {
         Err(signal) => eprintln!(
             "sheartwin: replay stopped by {} before the first message",

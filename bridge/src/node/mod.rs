@@ -13,6 +13,7 @@ pub mod sim;
 
 pub use publish::RunEnd;
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -21,6 +22,7 @@ use clap::{Args, ValueEnum};
 use msgs::channels::{ChannelId, Direction, CHANNELS, DEFAULT_NAMESPACE, NODE_NAME};
 use ros2_client::{NodeName, NodeOptions};
 
+use crate::foxglove::LiveServer;
 use crate::mcap_log::{default_path, McapLog, RunInfo};
 use crate::ros::{self, ros_err};
 use crate::scene_file::SceneArgs;
@@ -70,6 +72,11 @@ pub struct RunArgs {
     /// Do not log the run to MCAP.
     #[arg(long)]
     pub no_log: bool,
+    /// Also serve every channel to the Foxglove app over its WebSocket protocol, at ADDR
+    /// (`--foxglove`: 127.0.0.1:8765, loopback; `--foxglove=HOST:PORT` elsewhere).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = crate::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<SocketAddr>,
 }
 
 impl RunArgs {
@@ -88,6 +95,7 @@ impl RunArgs {
             handoff_log: None,
             mcap: None,
             no_log: false,
+            foxglove: None,
         }
     }
 }
@@ -154,6 +162,10 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         let log = node.logging_handle();
         let spinner = node.spinner().map_err(|e| ros_err("spinner", e))?;
         tokio::spawn(spinner.spin());
+        let foxglove = match args.foxglove {
+            Some(addr) => Some(LiveServer::start_table(addr, &args.namespace).await?),
+            None => None,
+        };
 
         let (command_tx, command_rx) = crossbeam_channel::unbounded();
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
@@ -171,6 +183,15 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
                 args.namespace
             ),
         ));
+        if let Some(f) = &foxglove {
+            let _ = event_tx.send(sim::Event::Log(
+                sim::Level::Info,
+                format!(
+                    "Foxglove: serving every channel on ws://{} (in the app: Open connection, Foxglove WebSocket)",
+                    f.addr()
+                ),
+            ));
+        }
         let publish = publish::PublishLoop {
             publishers,
             log: node.logging_handle(),
@@ -180,6 +201,7 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             tier: choice.metadata(),
             handoff_log: args.handoff_log.clone(),
             mcap,
+            foxglove,
         };
         let config = sim::SimConfig {
             pace: args.pace,

@@ -16,6 +16,7 @@ use ros2_client::rosout::RosoutRaw;
 use ros2_client::{Node, NodeLoggingHandle, Publisher};
 
 use super::sim::{Event, Handoff, Level, Stats};
+use crate::foxglove::{self, LiveServer};
 use crate::mcap_log::{self, McapLog};
 use crate::wire::{self, daq_messages, WireGeometry};
 use crate::{ros, BridgeError};
@@ -111,6 +112,8 @@ pub struct PublishLoop {
     /// Benchmark hook: one line `stamp_ns handed_monotonic_ns` per published sample.
     pub handoff_log: Option<PathBuf>,
     pub mcap: Option<SharedLog>,
+    /// `--foxglove`: the same messages to the Foxglove app.
+    pub foxglove: Option<LiveServer>,
 }
 
 impl PublishLoop {
@@ -139,6 +142,9 @@ impl PublishLoop {
             let m = daq_messages(&h.sample, &self.geometry);
             if let Some(l) = &self.mcap {
                 locked(l)?.write_daq(&m, mcap_log::unix_now_ns())?;
+            }
+            if let Some(f) = &self.foxglove {
+                f.write_daq(&m)?;
             }
             let stamp_ns = m.stamp.as_ns();
             for (id, message) in m.messages {
@@ -174,6 +180,9 @@ impl PublishLoop {
                             &log_record(level, &text),
                         )?;
                     }
+                    if let Some(f) = &self.foxglove {
+                        f.write_now(ChannelId::Rosout, &log_record(level, &text))?;
+                    }
                     rosout(&self.log, level, &text);
                 }
                 Some(Event::SetpointLogged { kind, wire, time_s }) => {
@@ -184,6 +193,13 @@ impl PublishLoop {
                             mcap_log::unix_now_ns(),
                             &wire,
                         )?;
+                    }
+                    if let (Some(f), false) = (&self.foxglove, wire.is_empty()) {
+                        f.write_raw(
+                            foxglove::table_index(wire::setpoint_channel(kind)),
+                            mcap_log::sim_log_time_ns(time_s),
+                            &wire,
+                        );
                     }
                 }
                 Some(Event::Stats(stats)) => {
@@ -201,6 +217,9 @@ impl PublishLoop {
                         l.write_now(ChannelId::Diagnostics, mcap_log::unix_now_ns(), &d)?;
                         // Closes a chunk a second old while no sample comes (paused).
                         l.tick()?;
+                    }
+                    if let Some(f) = &self.foxglove {
+                        f.write_now(ChannelId::Diagnostics, &d)?;
                     }
                     if !self.publishers.publish(ChannelId::Diagnostics, d.into()) {
                         failures += 1;

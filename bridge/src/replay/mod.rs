@@ -8,6 +8,7 @@
 //! node published live.
 
 use std::collections::BTreeMap;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -19,7 +20,8 @@ use msgs::types::{Clock, Time};
 use msgs::{schema, AnyMessage, MsgsError, RosMessage};
 use ros2_client::{Name, NodeName, NodeOptions, Publisher};
 
-use crate::mcap_log::{read, MESSAGE_ENCODING, RUN_METADATA};
+use crate::foxglove::LiveServer;
+use crate::mcap_log::{read, Ros2Channel, MESSAGE_ENCODING, RUN_METADATA};
 use crate::ros;
 use crate::stop::{Signal, Stop};
 use crate::BridgeError;
@@ -50,6 +52,11 @@ pub struct ReplayArgs {
     /// Before the delay, wait (until Ctrl-C) until every replayed topic has a subscriber.
     #[arg(long)]
     pub wait_for_subscribers: bool,
+    /// Also serve the replayed topics to the Foxglove app over its WebSocket protocol, at
+    /// ADDR (`--foxglove`: 127.0.0.1:8765, loopback; `--foxglove=HOST:PORT` elsewhere).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = crate::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<SocketAddr>,
 }
 
 /// A message type replay can decode and publish: any of the channel table's ([`AnyMessage`]).
@@ -517,6 +524,7 @@ pub struct Played {
 fn play(
     plan: &Plan,
     publishers: &[Republisher],
+    foxglove: Option<&LiveServer>,
     rate: f64,
     repeat: bool,
     stop: Stop,
@@ -547,6 +555,10 @@ fn play(
             } else {
                 failures += 1;
             }
+            if let Some(f) = foxglove {
+                f.write_raw(m.track, m.log_time_ns, &m.cdr);
+                f.time(m.log_time_ns);
+            }
         }
         passes += 1;
         if !repeat {
@@ -575,8 +587,8 @@ pub struct Replayed {
 }
 
 /// Checks the file and the arguments, then plays the log on ROS 2, until its end (of the
-/// last pass) or a signal.
-pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
+/// last pass) or a signal. `note` gets a line for the user when the Foxglove server is up.
+pub fn run(args: &ReplayArgs, note: &mut dyn FnMut(String)) -> Result<Replayed, BridgeError> {
     let stop = crate::stop::install()?;
     let plan = plan(&args.file, args)?;
     // The environment after the file: no DDS unless everything above was right.
@@ -599,6 +611,24 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
         .collect::<Result<Vec<_>, BridgeError>>()?;
     let spinner = node.spinner().map_err(|e| ros::ros_err("spinner", e))?;
     runtime.spawn(spinner.spin());
+    // One Foxglove channel per track, in track order, as the DDS publishers.
+    let foxglove = match args.foxglove {
+        Some(addr) => {
+            let channels = plan
+                .tracks
+                .iter()
+                .map(|t| Ros2Channel::new(t.topic.to_string(), t.ty.name, &t.qos))
+                .collect::<Result<Vec<_>, _>>()?;
+            let name = format!("sheartwin replay {}", args.file.display());
+            let server = runtime.block_on(LiveServer::start(addr, &name, channels))?;
+            note(format!(
+                "Foxglove: serving the replay on ws://{} (in the app: Open connection, Foxglove WebSocket)",
+                server.addr()
+            ));
+            Some(server)
+        }
+        None => None,
+    };
     let mut interrupted = None;
     if args.wait_for_subscribers {
         while interrupted.is_none()
@@ -613,10 +643,18 @@ pub fn run(args: &ReplayArgs) -> Result<Replayed, BridgeError> {
         .or_else(|| stop.sleep_until(Instant::now() + Duration::from_secs_f64(args.delay)));
     let played = match interrupted {
         Some(signal) => Err(signal),
-        None => Ok(play(&plan, &publishers, args.rate, args.repeat, stop)?),
+        None => Ok(play(
+            &plan,
+            &publishers,
+            foxglove.as_ref(),
+            args.rate,
+            args.repeat,
+            stop,
+        )?),
     };
     // Reliable writers resend what a subscriber missed only while they exist.
     std::thread::sleep(crate::node::FLUSH);
+    drop(foxglove);
     drop(publishers);
     drop(node);
     runtime.shutdown_timeout(Duration::from_secs(1));
