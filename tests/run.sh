@@ -43,6 +43,13 @@ scratch=$(mktemp -d)
 unshare -n -- sh -c "ip link set lo up && sh tests/mcap/run_log.sh '$target_dir/debug/sheartwin' '$scratch'"
 rm -rf "$scratch"
 
+# Foxglove: `run --foxglove` and `replay --foxglove` watched by Foxglove's npm WebSocket client,
+# checked against the run's MCAP log. A server and DDS, so in a private network namespace.
+(cd tests/foxglove && npm ci --no-audit --no-fund --loglevel=error)
+scratch=$(mktemp -d)
+unshare -n -- sh -c "ip link set lo up && ROS_DOMAIN_ID=92 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST node tests/foxglove/check_live.mjs '$target_dir/debug/sheartwin' '$scratch'"
+rm -rf "$scratch"
+
 # Slurm: a one-node cluster (munged, slurmctld, slurmd, all in a scratch directory) started by the
 # test in its own private network namespace with only loopback up, as the DDS tests are, runs a
 # small job array, a throttled array after it, and one with a failing task; then the tiny study's
