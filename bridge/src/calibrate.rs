@@ -29,6 +29,7 @@ use twin::Engine;
 use twin::{DaqSample, Scene, SetpointKind, Tier, Twin};
 
 use crate::mcap_log::VERSION;
+use crate::progress::SimProgress;
 use crate::scene_file::SceneArgs;
 use crate::stop::Stop;
 use crate::BridgeError;
@@ -140,7 +141,7 @@ enum Done {
 /// [`BridgeError::Interrupted`].
 pub fn run(
     args: &CalibrateArgs,
-    progress: &(dyn Fn(&str) + Sync),
+    progress: &(dyn Fn(SimProgress) + Sync),
 ) -> Result<(Calibration, CalibrationReport), BridgeError> {
     let stop = crate::stop::install()?;
     let outputs = crate::outputs::given(&[
@@ -218,8 +219,15 @@ pub fn run(
     let started = Instant::now();
     let cpu_started = process_cpu_s();
     let total = jobs.len();
+    // Sim time each job runs: warm-up then the window, or warm-up then the step's aftermath.
+    let job_s = |job: &Job| match job {
+        Job::Steady { .. } => args.warmup_s + args.window_s,
+        Job::Step { .. } => args.warmup_s + args.after_step_s,
+    };
+    let total_s: f64 = jobs.iter().map(job_s).sum();
     let next = AtomicUsize::new(0);
-    let finished = AtomicUsize::new(0);
+    // Jobs finished and their sim time.
+    let finished = Mutex::new((0usize, 0.0f64));
     let results: Mutex<Vec<(usize, Result<Done, BridgeError>)>> = Mutex::new(Vec::new());
     std::thread::scope(|s| {
         for _ in 0..args.jobs.min(total) {
@@ -232,11 +240,16 @@ pub fn run(
                 let Some(done) = run_job(&scene, args, job, stop).transpose() else {
                     break;
                 };
-                let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
-                progress(&format!(
-                    "sheartwin calibrate: {n}/{total} runs ({} s wall)",
-                    started.elapsed().as_secs()
-                ));
+                let (n, done_s) = {
+                    let mut f = finished.lock().expect("no panic");
+                    *f = (f.0 + 1, f.1 + job_s(job));
+                    *f
+                };
+                progress(SimProgress {
+                    done_s,
+                    total_s,
+                    runs: Some((n, total)),
+                });
                 results.lock().expect("no panic").push((k, done));
             });
         }

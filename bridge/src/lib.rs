@@ -14,7 +14,7 @@
 //!
 //! [`scene_file`] loads scenes, checkpoints and engines for all of them, on the tier
 //! [`tiers`] chooses ([`calibrate`] makes the surrogate's calibrations, [`study`] measures what accuracy costs in time); [`BridgeError`] is
-//! the crate's one error type. Library code returns errors and results; only the front end
+//! the crate's one error type; [`progress`] is how long commands tell where they stand. Library code returns errors and results; only the front end
 //! prints (the node echoes its `/rosout` log to stderr, as a node's logger does).
 
 pub mod calibrate;
@@ -26,6 +26,7 @@ pub mod import;
 pub mod mcap_log;
 pub mod node;
 pub mod outputs;
+pub mod progress;
 pub mod record;
 pub mod replay;
 pub mod ros;

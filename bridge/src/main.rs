@@ -4,7 +4,10 @@
 mod cli;
 
 use bridge::{export, hil, import, mcap_log, node, record, replay, BridgeError};
+use std::sync::Arc;
+
 use clap::{Args, Parser, Subcommand};
+use cli::progress::{SimBar, StatusLine, SHOW_AFTER};
 
 #[derive(Parser)]
 #[command(
@@ -63,14 +66,19 @@ fn main() {
         Some(Command::Continuum(args)) => cli::continuum::run(args),
         Some(Command::ContinuumFigure(args)) => cli::figure::run(args),
         Some(Command::Run(args)) => run(args),
-        Some(Command::Record(args)) => record::run(&args).map(|r| {
-            eprintln!(
-                "sheartwin: {} samples, {} messages in {}",
-                r.samples.len(),
-                r.messages,
-                args.mcap.display()
-            )
-        }),
+        Some(Command::Record(args)) => {
+            let bar = SimBar::new("record", SHOW_AFTER);
+            let recorded = record::run(&args, &mut |p| bar.set(p));
+            bar.finish();
+            recorded.map(|r| {
+                eprintln!(
+                    "sheartwin: {} samples, {} messages in {}",
+                    r.samples.len(),
+                    r.messages,
+                    args.mcap.display()
+                )
+            })
+        }
         Some(Command::Recover(args)) => recover(args),
         Some(Command::Export(args)) => export::run(&args).map(|e| {
             if e.messages == 0 {
@@ -108,7 +116,34 @@ fn main() {
 }
 
 fn run(args: node::RunArgs) -> Result<(), BridgeError> {
-    let end = node::run(args)?;
+    let line = Arc::new(StatusLine::new());
+    let view = node::RunView {
+        echo: Arc::new({
+            let line = line.clone();
+            move |text: &str| line.line(text)
+        }),
+        status: Arc::new({
+            let line = line.clone();
+            move |s: &node::sim::Stats| {
+                let state = if s.paused {
+                    ", paused"
+                } else if s.behind.is_some() {
+                    ", behind real time"
+                } else {
+                    ""
+                };
+                line.set(format!(
+                    "sim {:.3} s, {} x real time, tier {}{state}",
+                    s.time_s,
+                    cli::progress::rate(s.real_time_factor),
+                    s.tier
+                ))
+            }
+        }),
+    };
+    let end = node::run(args, view);
+    line.finish();
+    let end = end?;
     let rate = end
         .particle_steps_per_s
         .map_or(String::new(), |r| format!(", {r:.0} particle-steps/s"));
@@ -149,7 +184,14 @@ fn recover(args: RecoverArgs) -> Result<(), BridgeError> {
 }
 
 fn hil_run(args: hil::HilArgs) -> Result<(), BridgeError> {
-    let report = hil::run(&args, &mut |line| eprintln!("{line}"))?;
+    let bar = SimBar::new("hil", SHOW_AFTER);
+    let report = hil::run(
+        &args,
+        &mut |line| bar.suspend(|| eprintln!("{line}")),
+        &mut |p| bar.set(p),
+    );
+    bar.finish();
+    let report = report?;
     for line in report.summary_lines() {
         eprintln!("{line}");
     }
@@ -160,7 +202,10 @@ fn hil_run(args: hil::HilArgs) -> Result<(), BridgeError> {
 }
 
 fn calibrate_run(args: bridge::calibrate::CalibrateArgs) -> Result<(), BridgeError> {
-    let (calibration, report) = bridge::calibrate::run(&args, &|line| eprintln!("{line}"))?;
+    let bar = SimBar::new("calibrate", SHOW_AFTER);
+    let calibrated = bridge::calibrate::run(&args, &|p| bar.set(p));
+    bar.finish();
+    let (calibration, report) = calibrated?;
     eprintln!(
         "sheartwin: calibration `{}` of scene `{}` in {}: {:.0} CPU s ({:.0} s wall)",
         calibration.name,

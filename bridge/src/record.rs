@@ -7,6 +7,7 @@ use clap::Args;
 use twin::{DaqSample, Engine, Scene};
 
 use crate::mcap_log::{self, McapLog, RunInfo};
+use crate::progress::SimProgress;
 use crate::scene_file::SceneArgs;
 use crate::stop::{Signal, Stop};
 use crate::tiers::TierName;
@@ -41,9 +42,13 @@ pub struct Recorded {
     pub interrupted: Option<Signal>,
 }
 
-/// Records as the arguments say. A signal ends the log early, cleanly: the log and
-/// `--samples-json` hold what ran, and the result is [`BridgeError::Interrupted`].
-pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
+/// Records as the arguments say, telling `progress` how far it is. A signal ends the log
+/// early, cleanly: the log and `--samples-json` hold what ran, and the result is
+/// [`BridgeError::Interrupted`].
+pub fn run(
+    args: &RecordArgs,
+    progress: &mut (dyn FnMut(SimProgress) + Send),
+) -> Result<Recorded, BridgeError> {
     let stop = crate::stop::install()?;
     crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
     let outputs = crate::outputs::given(&[
@@ -70,6 +75,7 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
         &args.mcap,
         &info,
         stop,
+        progress,
     )?;
     if let Some(path) = &args.samples_json {
         let text = serde_json::to_string(&recorded.samples).expect("samples serialise");
@@ -92,8 +98,8 @@ pub fn run(args: &RecordArgs) -> Result<Recorded, BridgeError> {
 }
 
 /// Runs `engine` for `sim_time_s` and logs every DAQ sample to `path`, each as it comes (so
-/// a killed run leaves its completed chunks); a signal (`stop`) ends the run and the log
-/// early.
+/// a killed run leaves its completed chunks), telling `progress` after each; a signal
+/// (`stop`) ends the run and the log early.
 pub fn record(
     engine: &mut dyn Engine,
     scene: &Scene,
@@ -101,10 +107,13 @@ pub fn record(
     path: &Path,
     info: &RunInfo,
     stop: Stop,
+    progress: &mut (dyn FnMut(SimProgress) + Send),
 ) -> Result<Recorded, BridgeError> {
     let geometry = WireGeometry::from_scene(scene);
     let mut log = McapLog::create(path, info)?;
-    let end = engine.periods() + (sim_time_s / engine.period_s()).round() as u64;
+    let start = engine.periods();
+    let end = start + (sim_time_s / engine.period_s()).round() as u64;
+    let period_s = engine.period_s();
     let mut samples = Vec::new();
     let mut logged = Ok(());
     let mut interrupted = stop.signal();
@@ -113,6 +122,8 @@ pub fn record(
             if let Some(s) = engine.step() {
                 logged = log.write_daq(&daq_messages(&s, &geometry), mcap_log::unix_now_ns());
                 samples.push(s);
+                let done_s = (engine.periods() - start) as f64 * period_s;
+                progress(SimProgress::of_one(done_s, sim_time_s));
             }
             interrupted = stop.signal();
         }

@@ -3,5 +3,6 @@
 
 pub mod continuum;
 pub mod figure;
+pub mod progress;
 pub mod simulate;
 pub mod study;

@@ -4,9 +4,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use twin::engine::Summary;
 
+use super::progress::{SimBar, SHOW_AFTER};
+use bridge::progress::SimProgress;
 use bridge::scene_file::SceneArgs;
 use bridge::tiers::TierName;
 use bridge::BridgeError;
@@ -49,11 +50,9 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
         steps,
         engine.period_s()
     );
-    let bar = ProgressBar::new(steps);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {elapsed_precise} (eta {eta})")
-            .expect("valid template"),
-    );
+    let period_s = engine.period_s();
+    let total_s = steps as f64 * period_s;
+    let bar = SimBar::new("simulate", SHOW_AFTER);
     if args.print_samples {
         println!(
             "{:>10} {:>8} {:>10} {:>11} {:>11} {:>11} {:>11} {:>9} {:>9}",
@@ -92,12 +91,12 @@ pub fn run(args: SimulateArgs) -> Result<(), BridgeError> {
             }
         }
         if ran % tick == 0 {
-            bar.set_position(ran);
+            bar.set(SimProgress::of_one(ran as f64 * period_s, total_s));
         }
         ran += 1;
         interrupted = stop.signal();
     });
-    bar.finish_and_clear();
+    bar.finish();
     let summary = engine.summary();
     match &summary {
         Summary::Particles(summary) => {

@@ -1,35 +1,14 @@
 //! `sheartwin study`: the front end of [`bridge::study`], with its progress bar.
 
-use std::io::IsTerminal;
-
-use indicatif::{ProgressBar, ProgressStyle};
-
-use bridge::study::{self, local::Progress, Done, StudyArgs};
+use super::progress::{SimBar, SHOW_AFTER};
+use bridge::study::{self, Done, StudyArgs};
 use bridge::BridgeError;
 
 pub fn run(args: StudyArgs) -> Result<(), BridgeError> {
     let exe = std::env::current_exe().map_err(|e| BridgeError::io("sheartwin", e))?;
-    let bar = if std::io::stderr().is_terminal() && args.task.is_none() {
-        ProgressBar::new(0)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} tasks  {msg}").expect("valid template"),
-    );
-    let progress = |p: Progress| {
-        bar.set_length((p.done + p.running + p.left) as u64);
-        bar.set_position(p.done as u64);
-        bar.set_message(format!(
-            "{} running, {} left, {:.0} s, eta {}",
-            p.running,
-            p.left,
-            p.elapsed_s,
-            p.eta_s.map_or("?".into(), |s| format!("{s:.0} s"))
-        ));
-    };
-    let done = study::run(&args, &exe, &progress);
-    bar.finish_and_clear();
+    let bar = SimBar::new("study", SHOW_AFTER);
+    let done = study::run(&args, &exe, &|p| bar.set(p));
+    bar.finish();
     match done? {
         Done::Plan(text) => print!("{text}"),
         Done::Task => {}

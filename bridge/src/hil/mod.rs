@@ -23,6 +23,7 @@ use msgs::channels::DEFAULT_NAMESPACE;
 use serde::Serialize;
 use twin::{Scene, SetpointKind};
 
+use crate::progress::SimProgress;
 use crate::scene_file::{load_scene, parse_overrides, SceneArgs};
 use crate::tiers::TierName;
 use crate::BridgeError;
@@ -224,6 +225,7 @@ fn run_twin(
     inputs: &[InputRow],
     duration_s: f64,
     stop: crate::stop::Stop,
+    progress: &mut dyn FnMut(SimProgress),
 ) -> Result<(BTreeMap<Quantity, Series>, f64), BridgeError> {
     let scene_file =
         std::env::temp_dir().join(format!("sheartwin-hil-{}.toml", std::process::id()));
@@ -250,7 +252,7 @@ fn run_twin(
         tier: tier.to_string(),
         calibration: args.scene.tier.calibration.clone(),
     };
-    let record = rig::drive(&plan, stop);
+    let record = rig::drive(&plan, stop, progress);
     // On every way out of the run: its result, an error, a signal.
     let _ = std::fs::remove_file(&scene_file);
     let mut record = record?;
@@ -389,10 +391,14 @@ fn nothing_to_judge(
 
 /// Runs the twin under the trace's inputs (or reads an earlier run, `--compare-log`) and
 /// judges it; writes `--report` and `--plot`. `note` gets a line on what is about to run
-/// before the twin starts. A failed verdict is a report too: see [`Report::verdict_error`].
+/// before the twin starts, `progress` how far the twin has run. A failed verdict is a report too: see [`Report::verdict_error`].
 /// A signal while the twin runs stops it (its log finished) and gives no verdict:
 /// [`BridgeError::Interrupted`].
-pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeError> {
+pub fn run(
+    args: &HilArgs,
+    note: &mut dyn FnMut(&str),
+    progress: &mut dyn FnMut(SimProgress),
+) -> Result<Report, BridgeError> {
     let stop = crate::stop::install()?;
     crate::ros::check_namespace(&args.namespace)?;
     let outputs = crate::outputs::given(&[
@@ -486,7 +492,8 @@ pub fn run(args: &HilArgs, note: &mut dyn FnMut(&str)) -> Result<Report, BridgeE
                     what: "before the twin started; no verdict".into(),
                 });
             }
-            let (series, wall_s) = run_twin(args, &scene, tier, &inputs, duration_s, stop)?;
+            let (series, wall_s) =
+                run_twin(args, &scene, tier, &inputs, duration_s, stop, progress)?;
             (series, Some(wall_s))
         }
     };

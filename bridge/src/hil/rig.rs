@@ -18,6 +18,7 @@ use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName};
 use twin::{Setpoint, SetpointKind};
 
 use super::trace::{is_compared, quantities, Quantity, Series};
+use crate::progress::SimProgress;
 use crate::ros::{
     context, environment, publish, publisher, ros_err, runtime, service_qos, subscription,
     AnySubscription,
@@ -165,9 +166,17 @@ async fn record(sub: &dyn AnySubscription, id: ChannelId, sink: &Sink) {
     }
 }
 
-/// Runs the twin under the plan and returns what it published; a signal (`stop`) stops the
-/// node and ends the run with [`BridgeError::Interrupted`].
-pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
+/// How often the controller tells how far the twin has run.
+const PROGRESS_PERIOD: Duration = Duration::from_millis(200);
+
+/// Runs the twin under the plan and returns what it published, telling `progress` how far
+/// the twin's samples have come; a signal (`stop`) stops the node and ends the run with
+/// [`BridgeError::Interrupted`].
+pub fn drive(
+    plan: &RigPlan,
+    stop: Stop,
+    progress: &mut dyn FnMut(SimProgress),
+) -> Result<RigRecord, BridgeError> {
     let (domain, networks) = environment()?;
     let runtime = runtime()?;
     let record = runtime.block_on(async {
@@ -340,8 +349,21 @@ pub fn drive(plan: &RigPlan, stop: Stop) -> Result<RigRecord, BridgeError> {
             tokio::time::sleep(FLUSH).await;
             (status, wall_s)
         };
+        let report = async {
+            let mut tick = tokio::time::interval(PROGRESS_PERIOD);
+            loop {
+                tick.tick().await;
+                // The trough speed comes with every sample: its span is the run's so far.
+                let span_s = sink.lock().ok().and_then(|s| {
+                    let t = &s.get(&Quantity::TroughSpeed)?.time_s;
+                    Some(t.last()? - t.first()?)
+                });
+                progress(SimProgress::of_one(span_s.unwrap_or(0.0), plan.duration_s));
+            }
+        };
         let (status, wall_s) = tokio::select! {
             _ = listen => unreachable!("subscription streams do not end"),
+            _ = report => unreachable!("the progress ticker does not end"),
             end = ended => end,
             signal = stop.wait() => return Err(interrupted(signal, "the end of the twin's run")),
         };

@@ -463,7 +463,16 @@ fn a_particle_run_ends_with_the_solvers_convergence_as_a_metadata_record() {
         .unwrap()
         .with_engine(engine.as_ref());
     let stop = crate::stop::install().unwrap();
-    crate::record::record(engine.as_mut(), &scene, 2e-4, &path, &info, stop).unwrap();
+    crate::record::record(
+        engine.as_mut(),
+        &scene,
+        2e-4,
+        &path,
+        &info,
+        stop,
+        &mut |_| {},
+    )
+    .unwrap();
     let mut log = read::Log::open(&path).unwrap();
     let solver = log
         .metadata(SOLVER_METADATA)

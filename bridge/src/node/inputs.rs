@@ -7,10 +7,10 @@ use crossbeam_channel::Sender;
 use futures::StreamExt;
 use msgs::channels::{self, ChannelId, Direction};
 use msgs::types::{TriggerRequest, TriggerResponse};
-use ros2_client::{Name, Node, NodeLoggingHandle, Server, ServiceMapping, ServiceTypeName};
+use ros2_client::{Name, Node, Server, ServiceMapping, ServiceTypeName};
 use tokio::sync::oneshot;
 
-use super::publish::rosout;
+use super::publish::NodeLog;
 use super::sim::{Command, Level, Reply};
 use crate::ros::{self, ros_err, AnySubscription};
 use crate::{wire, BridgeError};
@@ -54,7 +54,7 @@ impl Inputs {
 
     /// Forwards setpoints and service calls to the simulation until the node stops (the
     /// simulation hands every setpoint back to the log, at the sim time it takes effect).
-    pub async fn serve(&self, commands: &Sender<Command>, log: &NodeLoggingHandle) {
+    pub async fn serve(&self, commands: &Sender<Command>, log: &NodeLog) {
         let setpoints = futures::future::join_all(
             self.setpoints
                 .iter()
@@ -71,7 +71,7 @@ async fn forward(
     id: ChannelId,
     sub: &dyn AnySubscription,
     commands: &Sender<Command>,
-    log: &NodeLoggingHandle,
+    log: &NodeLog,
 ) {
     let mut stream = sub.messages();
     while let Some(r) = stream.next().await {
@@ -84,7 +84,7 @@ async fn forward(
                 let cdr = match m.to_cdr() {
                     Ok(w) => w,
                     Err(e) => {
-                        rosout(log, Level::Warn, &format!("setpoint not logged: {e}"));
+                        log.log(Level::Warn, &format!("setpoint not logged: {e}"));
                         Vec::new()
                     }
                 };
@@ -92,7 +92,7 @@ async fn forward(
                     return;
                 }
             }
-            Err(e) => rosout(log, Level::Warn, &format!("setpoint not read: {e}")),
+            Err(e) => log.log(Level::Warn, &format!("setpoint not read: {e}")),
         }
     }
 }
@@ -100,7 +100,7 @@ async fn forward(
 async fn answer(
     server: &Server<TriggerRequest, TriggerResponse>,
     commands: &Sender<Command>,
-    log: &NodeLoggingHandle,
+    log: &NodeLog,
     make: fn(oneshot::Sender<Reply>) -> Command,
 ) {
     let mut stream = pin!(server.receive_request_stream());
@@ -122,18 +122,10 @@ async fn answer(
                     message: reply.message,
                 };
                 if let Err(e) = server.async_send_response(id, response).await {
-                    rosout(
-                        log,
-                        Level::Warn,
-                        &format!("service response not sent: {e:?}"),
-                    );
+                    log.log(Level::Warn, &format!("service response not sent: {e:?}"));
                 }
             }
-            Err(e) => rosout(
-                log,
-                Level::Warn,
-                &format!("service request not read: {e:?}"),
-            ),
+            Err(e) => log.log(Level::Warn, &format!("service request not read: {e:?}")),
         }
     }
 }

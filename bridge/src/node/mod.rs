@@ -110,12 +110,24 @@ pub fn channels(direction: Direction) -> Vec<ChannelId> {
         .collect()
 }
 
+/// Where the node's log lines go besides `/rosout` (the front end prints them).
+pub type Echo = Arc<dyn Fn(&str) + Send + Sync>;
+/// Told the simulation's statistics once a second of wall time.
+pub type Status = Arc<dyn Fn(&sim::Stats) + Send + Sync>;
+
+/// What the front end sees of a run as it goes.
+pub struct RunView {
+    pub echo: Echo,
+    pub status: Status,
+}
+
 /// How long the node stays up after its last sample so reliable writers can resend.
 pub const FLUSH: Duration = Duration::from_millis(300);
 
 /// Runs the node until a signal (SIGINT, SIGTERM, SIGHUP: [`crate::stop`]), the end of
-/// `--duration` or a fatal error; the log is finished in each case but the last.
-pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
+/// `--duration` or a fatal error; the log is finished in each case but the last. `view`
+/// gets the node's log lines and its statistics as it runs.
+pub fn run(args: RunArgs, view: RunView) -> Result<RunEnd, BridgeError> {
     let stop = crate::stop::install()?;
     if let Some(d) = args.duration {
         crate::scene_file::check_sim_time("--duration", d)?;
@@ -159,7 +171,10 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             .map_err(|e| ros_err("node", e))?;
         let publishers = publish::Publishers::new(&mut node, &args.namespace)?;
         let inputs = inputs::Inputs::new(&mut node, &args.namespace)?;
-        let log = node.logging_handle();
+        let log = publish::NodeLog {
+            handle: node.logging_handle(),
+            echo: view.echo.clone(),
+        };
         let spinner = node.spinner().map_err(|e| ros_err("spinner", e))?;
         tokio::spawn(spinner.spin());
         let foxglove = match args.foxglove {
@@ -194,7 +209,11 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
         }
         let publish = publish::PublishLoop {
             publishers,
-            log: node.logging_handle(),
+            log: publish::NodeLog {
+                handle: node.logging_handle(),
+                echo: view.echo,
+            },
+            status: view.status,
             geometry: WireGeometry::from_scene(&scene),
             hardware_id: node.fully_qualified_name(),
             pace: args.pace.name(),

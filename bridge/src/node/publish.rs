@@ -16,6 +16,7 @@ use ros2_client::rosout::RosoutRaw;
 use ros2_client::{Node, NodeLoggingHandle, Publisher};
 
 use super::sim::{Event, Handoff, Level, Stats};
+use super::{Echo, Status};
 use crate::foxglove::{self, LiveServer};
 use crate::mcap_log::{self, McapLog};
 use crate::wire::{self, daq_messages, WireGeometry};
@@ -70,22 +71,30 @@ fn log_record(level: Level, text: &str) -> msgs::types::Log {
     }
 }
 
-/// Logs to `/rosout`, and echoes the line to stderr as the node's log.
-pub fn rosout(log: &NodeLoggingHandle, level: Level, text: &str) {
-    let (ros_level, word) = match level {
-        Level::Info => (LogLevel::Info, "info"),
-        Level::Warn => (LogLevel::Warn, "warning"),
-    };
-    eprintln!("sheartwin: {word}: {text}");
-    log.rosout_raw(
-        ros2_client::builtin_interfaces::Time::now(),
-        ros_level,
-        channels::NODE_NAME,
-        text,
-        file!(),
-        "sheartwin run",
-        line!(),
-    );
+/// The node's log: each line to `/rosout`, and echoed to the front end (`sheartwin:
+/// warning: ...`), as a node's logger echoes to its console.
+pub struct NodeLog {
+    pub handle: NodeLoggingHandle,
+    pub echo: Echo,
+}
+
+impl NodeLog {
+    pub fn log(&self, level: Level, text: &str) {
+        let (ros_level, word) = match level {
+            Level::Info => (LogLevel::Info, "info"),
+            Level::Warn => (LogLevel::Warn, "warning"),
+        };
+        (self.echo)(&format!("sheartwin: {word}: {text}"));
+        self.handle.rosout_raw(
+            ros2_client::builtin_interfaces::Time::now(),
+            ros_level,
+            channels::NODE_NAME,
+            text,
+            file!(),
+            "sheartwin run",
+            line!(),
+        );
+    }
 }
 
 /// What the publish thread reports when the run is over.
@@ -102,7 +111,9 @@ pub struct RunEnd {
 
 pub struct PublishLoop {
     pub publishers: Publishers,
-    pub log: NodeLoggingHandle,
+    pub log: NodeLog,
+    /// Told the simulation's statistics once a second (wall).
+    pub status: Status,
     pub geometry: WireGeometry,
     pub hardware_id: String,
     pub pace: &'static str,
@@ -183,7 +194,7 @@ impl PublishLoop {
                     if let Some(f) = &self.foxglove {
                         f.write_now(ChannelId::Rosout, &log_record(level, &text))?;
                     }
-                    rosout(&self.log, level, &text);
+                    self.log.log(level, &text);
                 }
                 Some(Event::SetpointLogged { kind, wire, time_s }) => {
                     if let (Some(l), false) = (&self.mcap, wire.is_empty()) {
@@ -203,6 +214,7 @@ impl PublishLoop {
                     }
                 }
                 Some(Event::Stats(stats)) => {
+                    (self.status)(&stats);
                     let d = diagnostics(
                         &stats,
                         &self.hardware_id,

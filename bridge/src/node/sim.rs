@@ -50,6 +50,8 @@ pub enum Level {
 /// Health figures over the last report period.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stats {
+    /// The engine's tier.
+    pub tier: &'static str,
     pub time_s: f64,
     pub real_time_factor: f64,
     /// For engines with particles.
@@ -417,6 +419,7 @@ impl Sim {
         }
         self.behind = behind.is_some();
         let stats = Stats {
+            tier: self.config.tier,
             time_s: engine.time_s(),
             real_time_factor,
             particle_steps_per_s: cost.since(&cost0).particle_steps.map(|n| n / wall_s),

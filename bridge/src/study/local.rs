@@ -9,21 +9,20 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use super::plan::{Plan, Task};
 use super::task::Layout;
+use crate::progress::SimProgress;
 use crate::BridgeError;
 
-/// Where a local study stands, for a progress bar.
-#[derive(Debug, Clone, Copy)]
-pub struct Progress {
-    pub done: usize,
-    pub running: usize,
-    pub left: usize,
-    pub elapsed_s: f64,
-    /// Estimated wall time left, s, from the tasks done so far (`None` before the first).
-    pub eta_s: Option<f64>,
+/// The sim time a task runs, s: a measuring run's warm-up and window, a timing's repeats.
+fn sim_s(plan: &Plan, k: usize) -> f64 {
+    match plan.task(k) {
+        Some(Task::Run(r)) => r.warmup_s + r.window_s,
+        Some(Task::Timing(t)) => t.sim_s * f64::from(t.repeats),
+        None => 0.0,
+    }
 }
 
 /// How a local study went.
@@ -49,7 +48,7 @@ pub fn run(
     plan: &Plan,
     layout: &Layout,
     jobs: usize,
-    progress: &dyn Fn(Progress),
+    progress: &dyn Fn(SimProgress),
 ) -> Result<Outcome, BridgeError> {
     let stop = crate::stop::install()?;
     layout.create()?;
@@ -58,19 +57,17 @@ pub fn run(
     let (runs, timings): (Vec<usize>, Vec<usize>) = todo
         .iter()
         .partition(|&&k| matches!(plan.task(k), Some(Task::Run(_))));
-    let started = Instant::now();
     let plan_hash = plan.hash();
     let total = todo.len();
+    let total_s: f64 = todo.iter().map(|&k| sim_s(plan, k)).sum();
     let mut done = 0;
+    let mut done_s = 0.0;
     let mut failed = Vec::new();
-    let report = |done: usize, running: usize| {
-        let elapsed_s = started.elapsed().as_secs_f64();
-        progress(Progress {
-            done,
-            running,
-            left: total - done - running,
-            elapsed_s,
-            eta_s: (done > 0).then(|| elapsed_s / done as f64 * (total - done) as f64),
+    let report = |done: usize, done_s: f64| {
+        progress(SimProgress {
+            done_s,
+            total_s,
+            runs: Some((done, total)),
         })
     };
     for (batch, width) in [(runs, jobs.max(1)), (timings, 1)] {
@@ -89,13 +86,14 @@ pub fn run(
             if running.is_empty() {
                 break;
             }
-            report(done, running.len());
+            report(done, done_s);
             std::thread::sleep(Duration::from_millis(50));
             let mut still = Vec::new();
             for (k, mut child, log) in running {
                 match child.try_wait() {
                     Ok(Some(status)) => {
                         done += 1;
+                        done_s += sim_s(plan, k);
                         if !status.success() {
                             failed.push((k, log));
                         }
@@ -107,7 +105,7 @@ pub fn run(
             running = still;
         }
     }
-    report(done, 0);
+    report(done, done_s);
     Ok(Outcome {
         cached,
         ran: total,

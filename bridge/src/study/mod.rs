@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
 
+use crate::progress::SimProgress;
 use crate::BridgeError;
 use file::StudyFile;
 use plan::{Plan, Task};
@@ -104,7 +105,7 @@ impl Study {
 pub fn run(
     args: &StudyArgs,
     exe: &Path,
-    progress: &dyn Fn(local::Progress),
+    progress: &dyn Fn(SimProgress),
 ) -> Result<Done, BridgeError> {
     if args.jobs == 0 || args.jobs > 1024 {
         return Err(BridgeError::Usage(format!(
