@@ -50,6 +50,11 @@ scratch=$(mktemp -d)
 unshare -n -- sh -c "ip link set lo up && ROS_DOMAIN_ID=92 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST node tests/foxglove/check_live.mjs '$target_dir/debug/sheartwin' '$scratch'"
 rm -rf "$scratch"
 
+# The tour: every command of the README's and the book's shell blocks not marked long-running
+# runs against the binary in a scratch directory and must exit as the page says. DDS, so in a
+# private network namespace; after the venvs, which its rclpy and pandas commands use.
+unshare -n -- sh -c "ip link set lo up && python3 tests/tour/check_tour.py '$target_dir/debug/sheartwin'"
+
 # Slurm: a one-node cluster (munged, slurmctld, slurmd, all in a scratch directory) started by the
 # test in its own private network namespace with only loopback up, as the DDS tests are, runs a
 # small job array, a throttled array after it, and one with a failing task; then the tiny study's
