@@ -463,3 +463,18 @@ fn planning_and_a_pass_hold_a_few_chunks_not_the_log() {
         "replay held {held} bytes reading a {file_bytes}-byte log"
     );
 }
+
+#[test]
+fn foxglove_takes_its_address_only_with_an_equals_sign() {
+    let default: SocketAddr = crate::foxglove::DEFAULT_ADDR.parse().unwrap();
+    assert_eq!(args(&["log.mcap"]).foxglove, None);
+    // A bare flag before the file leaves the file a file.
+    let a = args(&["--foxglove", "log.mcap"]);
+    assert_eq!(
+        (a.foxglove, a.file),
+        (Some(default), PathBuf::from("log.mcap"))
+    );
+    let a = args(&["log.mcap", "--foxglove=0.0.0.0:9000"]);
+    assert_eq!(a.foxglove, Some("0.0.0.0:9000".parse().unwrap()));
+    assert!(Cli::try_parse_from(["replay", "log.mcap", "--foxglove=localhost"]).is_err());
+}
