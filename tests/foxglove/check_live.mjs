@@ -3,7 +3,10 @@
 // npm `ws`, offering the subprotocol the SDK's server speaks (foxglove.sdk.v1). It lists the
 // channels, subscribes to all, decodes every message from the advertised ros2msg schema with
 // @foxglove/rosmsg2-serialization, and holds what it got against the MCAP log the same run
-// wrote (read with @mcap/core): same topics and schemas, same log times, same CDR bytes.
+// wrote (read with @mcap/core): same topics and schemas, same log times, same CDR bytes. The
+// live run starts paused; once the client is subscribed, a real rclpy (tests/ros/probe.py, in
+// .venv-ros) sends two setpoints, resumes the node and records two channels: the client gets
+// every DAQ message and setpoint of the run, and on those two channels rclpy's values.
 //
 //     node check_live.mjs SHEARTWIN_BINARY SCRATCH_DIR
 //
@@ -30,15 +33,20 @@ const URL = "ws://127.0.0.1:8765";
 const SUBPROTOCOL = "foxglove.sdk.v1";
 // The small scene's trough speed (scenes/small.toml, drive.speed_m_s).
 const SPEED_M_S = 2.0;
+// What rclpy sets it to, and when (sim time, s); and a load setpoint.
+const SETPOINT_M_S = 1.8;
+const SETPOINTS = [`speed:${SETPOINT_M_S}@0.3`, "load:4000@0.5"];
+// The channels rclpy records beside the client.
+const PROBED = ["/sheartwin/lid/load_cell", "/sheartwin/trough/velocity"];
 
 function fail(text) {
   throw new Error(text);
 }
 
-/** The command as a child process, its stderr into SCRATCH/NAME.stderr; resolves on exit. */
-function start(name, args) {
+/** A child process, its stderr into SCRATCH/NAME.stderr; resolves on exit. */
+function start(name, args, program = bin) {
   const stderr = openSync(join(scratch, `${name}.stderr`), "w");
-  const child = spawn(bin, args, { stdio: ["ignore", "ignore", stderr] });
+  const child = spawn(program, args, { stdio: ["ignore", "ignore", stderr] });
   const exited = new Promise((resolve, reject) => {
     child.on("error", reject);
     child.on("exit", (code, signal) => resolve({ code, signal }));
@@ -118,6 +126,19 @@ async function readLog(path) {
   return byTopic;
 }
 
+/** Deep equality of plain data; numbers with Object.is (bit for bit, -0 is not 0). */
+function same(a, b, where) {
+  if (typeof a === "number" || typeof b === "number") {
+    if (!Object.is(a, b)) fail(`${where}: ${a} != ${b}`);
+  } else if (a !== null && typeof a === "object" && b !== null && typeof b === "object") {
+    const keys = Object.keys(a).sort();
+    if (JSON.stringify(keys) !== JSON.stringify(Object.keys(b).sort())) fail(`${where}: fields ${keys}`);
+    for (const k of keys) same(a[k], b[k], `${where}.${k}`);
+  } else if (a !== b) {
+    fail(`${where}: ${JSON.stringify(a)} != ${JSON.stringify(b)}`);
+  }
+}
+
 function sameBytes(a, b) {
   return a.length === b.length && a.every((x, i) => x === b[i]);
 }
@@ -154,8 +175,9 @@ function decodeAll(session) {
       const ns = BigInt(stamp.sec) * 1_000_000_000n + BigInt(stamp.nanosec);
       if (ns !== m.logTime) fail(`${m.channel.topic}: stamp ${ns} ns at log time ${m.logTime}`);
     }
-    if (m.channel.topic.endsWith("/trough/velocity") && m.decoded.twist.linear.x !== SPEED_M_S) {
-      fail(`trough velocity ${m.decoded.twist.linear.x} m/s, the scene's is ${SPEED_M_S}`);
+    const speed = m.channel.topic.endsWith("/trough/velocity") ? m.decoded.twist.linear.x : undefined;
+    if (speed !== undefined && speed !== SPEED_M_S && speed !== SETPOINT_M_S) {
+      fail(`trough velocity ${speed} m/s: neither the scene's ${SPEED_M_S} nor the setpoint's ${SETPOINT_M_S}`);
     }
   }
 }
@@ -164,7 +186,7 @@ function decodeAll(session) {
  * The messages received on each topic are a run of consecutive messages of the log on it
  * (all of them when `whole`): same log times, same bytes, none missing in between.
  */
-function checkMessages(session, log, { whole, atLeast }) {
+function checkMessages(session, log, { whole, partial = [], atLeast }) {
   const got = new Map();
   for (const m of session.messages) {
     if (!got.has(m.channel.topic)) got.set(m.channel.topic, []);
@@ -173,7 +195,8 @@ function checkMessages(session, log, { whole, atLeast }) {
   const counts = [];
   for (const [topic, list] of got) {
     const want = log.get(topic).messages;
-    const first = whole
+    const all = whole && !partial.includes(topic);
+    const first = all
       ? 0
       : want.findIndex((w) => w.logTime === list[0].logTime && sameBytes(w.data, list[0].data));
     if (first < 0) fail(`${topic}: first message (log time ${list[0].logTime}) is not in the log`);
@@ -182,7 +205,7 @@ function checkMessages(session, log, { whole, atLeast }) {
       if (w.logTime !== m.logTime) fail(`${topic}: message ${i}: log time ${m.logTime}, log ${w.logTime}`);
       if (!sameBytes(w.data, m.data)) fail(`${topic}: message ${i} at ${m.logTime}: bytes differ`);
     });
-    if (whole && list.length !== want.length) fail(`${topic}: ${list.length} of ${want.length} messages`);
+    if (all && list.length !== want.length) fail(`${topic}: ${list.length} of ${want.length} messages`);
     counts.push(list.length);
   }
   for (const [topic, min] of atLeast) {
@@ -200,25 +223,62 @@ function checkTime(session) {
   if (time < last) fail(`server time ${time} behind the last message at ${last}`);
 }
 
+/** rclpy's values on each probed channel are the client's at the same stamps, bit for bit. */
+async function checkProbe(session, path) {
+  const probe = JSON.parse(await readFile(path, "utf8"));
+  for (const topic of PROBED) {
+    const got = new Map();
+    for (const m of session.messages.filter((m) => m.channel.topic === topic)) {
+      got.set(`${m.decoded.header.stamp.sec} ${m.decoded.header.stamp.nanosec}`, m.decoded);
+    }
+    const theirs = probe.messages[topic];
+    if (theirs.length < 500) fail(`rclpy got ${theirs.length} messages on ${topic}`);
+    for (const r of theirs) {
+      const key = `${r.header.stamp.sec} ${r.header.stamp.nanosec}`;
+      same(got.get(key) ?? fail(`${topic} at ${key}: rclpy got it, the client did not`), r, `${topic} at ${key}`);
+    }
+  }
+  const speeds = probe.messages[PROBED[1]].map((m) => m.twist.linear.x);
+  if (speeds[0] !== SPEED_M_S || speeds.at(-1) !== SETPOINT_M_S) fail(`rclpy saw speeds ${speeds[0]} to ${speeds.at(-1)}`);
+  return PROBED.reduce((n, t) => n + probe.messages[t].length, 0);
+}
+
 async function live() {
   const mcap = join(scratch, "live.mcap");
   const run = start("run", [
-    "run", "--scene", "scenes/small.toml", "--pace", "realtime", "--duration", "1.5",
+    "run", "--scene", "scenes/small.toml", "--paused", "--pace", "realtime", "--duration", "1.0",
     "--foxglove", "--mcap", mcap,
   ]);
   const session = await watch(run.exited);
-  const { code } = await run.exited;
+  // The server takes the subscriptions in its own time: a moment before anything is sent.
+  await sleep(500);
+  const probeOut = join(scratch, "probe.json");
+  const probe = start("probe", [
+    "tests/ros/probe.py", "record", "--resume", "--until-sim", "0.95", "--out", probeOut,
+    // /clock too: it tells rclpy when the run has come far enough.
+    ...[...PROBED, "/clock"].flatMap((t) => ["--topic", t]), ...SETPOINTS.flatMap((s) => ["--setpoint", s]),
+  ], ".venv-ros/bin/python");
+  const [{ code }, probed] = await Promise.all([run.exited, probe.exited]);
   if (code !== 0) fail(`sheartwin run exited ${code} (see ${scratch}/run.stderr)`);
+  if (probed.code !== 0) fail(`probe.py exited ${probed.code} (see ${scratch}/probe.stderr)`);
   session.client.close();
   const log = await readLog(mcap);
   checkChannels(session, log, log.keys());
   decodeAll(session);
-  // At 1 kHz of sim time, half the run's samples on each DAQ channel at least.
-  const daq = [...log].filter(([, l]) => l.messages.length >= 1000).map(([t]) => [t, 500]);
-  if (daq.length < 12) fail(`only ${daq.length} DAQ channels in the log`);
-  const n = checkMessages(session, log, { whole: false, atLeast: daq });
+  // Every message of the run but the node's first log line and the wall-paced diagnostics of
+  // before the subscriptions: all 1000 samples on each DAQ channel, both setpoints.
+  const withMessages = [...log].filter(([, l]) => l.messages.length > 0).map(([t]) => t);
+  const n = checkMessages(session, log, {
+    whole: true,
+    partial: ["/rosout", "/diagnostics"],
+    atLeast: withMessages.map((t) => [t, 1]),
+  });
+  for (const t of ["/sheartwin/setpoint/speed", "/sheartwin/setpoint/load", "/sheartwin/lid/load_cell"]) {
+    if (!withMessages.includes(t)) fail(`the log has nothing on ${t}`);
+  }
   checkTime(session);
-  console.log(`foxglove live: ${session.channels.size} channels, ${n} messages, same log times and bytes as ${mcap}: ok`);
+  const probedCount = await checkProbe(session, probeOut);
+  console.log(`foxglove live: ${session.channels.size} channels, ${n} messages (every sample and setpoint of the run), same log times and bytes as ${mcap}, and rclpy's ${probedCount} values on ${PROBED.join(", ")}: ok`);
   return mcap;
 }
 

@@ -184,15 +184,17 @@ impl PublishLoop {
             };
             match event {
                 Some(Event::Log(level, text)) => {
+                    // One record for every sink: its stamp is the wall clock now.
+                    let record = log_record(level, &text);
                     if let Some(l) = &self.mcap {
                         locked(l)?.write_now(
                             ChannelId::Rosout,
                             mcap_log::unix_now_ns(),
-                            &log_record(level, &text),
+                            &record,
                         )?;
                     }
                     if let Some(f) = &self.foxglove {
-                        f.write_now(ChannelId::Rosout, &log_record(level, &text))?;
+                        f.write_now(ChannelId::Rosout, &record)?;
                     }
                     self.log.log(level, &text);
                 }
