@@ -9,21 +9,24 @@
 //! 3. [`mcap_log`]: the run log, over any `Write + Seek`, with its reader and recovery;
 //! 4. [`node`]: `sheartwin run`, the driver loop ([`node::sim`], written against
 //!    [`twin::Engine`] only), the publish thread and the inputs, all built from the table;
+//!    [`foxglove`] serves the same channels to the Foxglove app;
 //! 5. the tools on top: [`record`], [`export`], [`import`], [`replay`], [`hil`].
 //!
 //! [`scene_file`] loads scenes, checkpoints and engines for all of them, on the tier
 //! [`tiers`] chooses ([`calibrate`] makes the surrogate's calibrations, [`study`] measures what accuracy costs in time); [`BridgeError`] is
-//! the crate's one error type. Library code returns errors and results; only the front end
+//! the crate's one error type; [`progress`] is how long commands tell where they stand. Library code returns errors and results; only the front end
 //! prints (the node echoes its `/rosout` log to stderr, as a node's logger does).
 
 pub mod calibrate;
 pub mod error;
 pub mod export;
+pub mod foxglove;
 pub mod hil;
 pub mod import;
 pub mod mcap_log;
 pub mod node;
 pub mod outputs;
+pub mod progress;
 pub mod record;
 pub mod replay;
 pub mod ros;

@@ -13,6 +13,7 @@ pub mod sim;
 
 pub use publish::RunEnd;
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -21,6 +22,7 @@ use clap::{Args, ValueEnum};
 use msgs::channels::{ChannelId, Direction, CHANNELS, DEFAULT_NAMESPACE, NODE_NAME};
 use ros2_client::{NodeName, NodeOptions};
 
+use crate::foxglove::LiveServer;
 use crate::mcap_log::{default_path, McapLog, RunInfo};
 use crate::ros::{self, ros_err};
 use crate::scene_file::SceneArgs;
@@ -70,6 +72,11 @@ pub struct RunArgs {
     /// Do not log the run to MCAP.
     #[arg(long)]
     pub no_log: bool,
+    /// Also serve every channel to the Foxglove app over its WebSocket protocol, at ADDR
+    /// (`--foxglove`: 127.0.0.1:8765, loopback; `--foxglove=HOST:PORT` elsewhere).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = crate::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<SocketAddr>,
 }
 
 impl RunArgs {
@@ -88,6 +95,7 @@ impl RunArgs {
             handoff_log: None,
             mcap: None,
             no_log: false,
+            foxglove: None,
         }
     }
 }
@@ -102,12 +110,24 @@ pub fn channels(direction: Direction) -> Vec<ChannelId> {
         .collect()
 }
 
+/// Where the node's log lines go besides `/rosout` (the front end prints them).
+pub type Echo = Arc<dyn Fn(&str) + Send + Sync>;
+/// Told the simulation's statistics once a second of wall time.
+pub type Status = Arc<dyn Fn(&sim::Stats) + Send + Sync>;
+
+/// What the front end sees of a run as it goes.
+pub struct RunView {
+    pub echo: Echo,
+    pub status: Status,
+}
+
 /// How long the node stays up after its last sample so reliable writers can resend.
 pub const FLUSH: Duration = Duration::from_millis(300);
 
 /// Runs the node until a signal (SIGINT, SIGTERM, SIGHUP: [`crate::stop`]), the end of
-/// `--duration` or a fatal error; the log is finished in each case but the last.
-pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
+/// `--duration` or a fatal error; the log is finished in each case but the last. `view`
+/// gets the node's log lines and its statistics as it runs.
+pub fn run(args: RunArgs, view: RunView) -> Result<RunEnd, BridgeError> {
     let stop = crate::stop::install()?;
     if let Some(d) = args.duration {
         crate::scene_file::check_sim_time("--duration", d)?;
@@ -151,9 +171,16 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
             .map_err(|e| ros_err("node", e))?;
         let publishers = publish::Publishers::new(&mut node, &args.namespace)?;
         let inputs = inputs::Inputs::new(&mut node, &args.namespace)?;
-        let log = node.logging_handle();
+        let log = publish::NodeLog {
+            handle: node.logging_handle(),
+            echo: view.echo.clone(),
+        };
         let spinner = node.spinner().map_err(|e| ros_err("spinner", e))?;
         tokio::spawn(spinner.spin());
+        let foxglove = match args.foxglove {
+            Some(addr) => Some(LiveServer::start_table(addr, &args.namespace).await?),
+            None => None,
+        };
 
         let (command_tx, command_rx) = crossbeam_channel::unbounded();
         let (sample_tx, sample_rx) = crossbeam_channel::bounded(sim::HANDOFF_CAPACITY);
@@ -171,15 +198,29 @@ pub fn run(args: RunArgs) -> Result<RunEnd, BridgeError> {
                 args.namespace
             ),
         ));
+        if let Some(f) = &foxglove {
+            let _ = event_tx.send(sim::Event::Log(
+                sim::Level::Info,
+                format!(
+                    "Foxglove: serving every channel on ws://{} (in the app: Open connection, Foxglove WebSocket)",
+                    f.addr()
+                ),
+            ));
+        }
         let publish = publish::PublishLoop {
             publishers,
-            log: node.logging_handle(),
+            log: publish::NodeLog {
+                handle: node.logging_handle(),
+                echo: view.echo,
+            },
+            status: view.status,
             geometry: WireGeometry::from_scene(&scene),
             hardware_id: node.fully_qualified_name(),
             pace: args.pace.name(),
             tier: choice.metadata(),
             handoff_log: args.handoff_log.clone(),
             mcap,
+            foxglove,
         };
         let config = sim::SimConfig {
             pace: args.pace,

@@ -16,6 +16,8 @@ use ros2_client::rosout::RosoutRaw;
 use ros2_client::{Node, NodeLoggingHandle, Publisher};
 
 use super::sim::{Event, Handoff, Level, Stats};
+use super::{Echo, Status};
+use crate::foxglove::{self, LiveServer};
 use crate::mcap_log::{self, McapLog};
 use crate::wire::{self, daq_messages, WireGeometry};
 use crate::{ros, BridgeError};
@@ -69,22 +71,30 @@ fn log_record(level: Level, text: &str) -> msgs::types::Log {
     }
 }
 
-/// Logs to `/rosout`, and echoes the line to stderr as the node's log.
-pub fn rosout(log: &NodeLoggingHandle, level: Level, text: &str) {
-    let (ros_level, word) = match level {
-        Level::Info => (LogLevel::Info, "info"),
-        Level::Warn => (LogLevel::Warn, "warning"),
-    };
-    eprintln!("sheartwin: {word}: {text}");
-    log.rosout_raw(
-        ros2_client::builtin_interfaces::Time::now(),
-        ros_level,
-        channels::NODE_NAME,
-        text,
-        file!(),
-        "sheartwin run",
-        line!(),
-    );
+/// The node's log: each line to `/rosout`, and echoed to the front end (`sheartwin:
+/// warning: ...`), as a node's logger echoes to its console.
+pub struct NodeLog {
+    pub handle: NodeLoggingHandle,
+    pub echo: Echo,
+}
+
+impl NodeLog {
+    pub fn log(&self, level: Level, text: &str) {
+        let (ros_level, word) = match level {
+            Level::Info => (LogLevel::Info, "info"),
+            Level::Warn => (LogLevel::Warn, "warning"),
+        };
+        (self.echo)(&format!("sheartwin: {word}: {text}"));
+        self.handle.rosout_raw(
+            ros2_client::builtin_interfaces::Time::now(),
+            ros_level,
+            channels::NODE_NAME,
+            text,
+            file!(),
+            "sheartwin run",
+            line!(),
+        );
+    }
 }
 
 /// What the publish thread reports when the run is over.
@@ -101,7 +111,9 @@ pub struct RunEnd {
 
 pub struct PublishLoop {
     pub publishers: Publishers,
-    pub log: NodeLoggingHandle,
+    pub log: NodeLog,
+    /// Told the simulation's statistics once a second (wall).
+    pub status: Status,
     pub geometry: WireGeometry,
     pub hardware_id: String,
     pub pace: &'static str,
@@ -111,6 +123,8 @@ pub struct PublishLoop {
     /// Benchmark hook: one line `stamp_ns handed_monotonic_ns` per published sample.
     pub handoff_log: Option<PathBuf>,
     pub mcap: Option<SharedLog>,
+    /// `--foxglove`: the same messages to the Foxglove app.
+    pub foxglove: Option<LiveServer>,
 }
 
 impl PublishLoop {
@@ -140,6 +154,9 @@ impl PublishLoop {
             if let Some(l) = &self.mcap {
                 locked(l)?.write_daq(&m, mcap_log::unix_now_ns())?;
             }
+            if let Some(f) = &self.foxglove {
+                f.write_daq(&m)?;
+            }
             let stamp_ns = m.stamp.as_ns();
             for (id, message) in m.messages {
                 if !self.publishers.publish(id, message) {
@@ -167,14 +184,19 @@ impl PublishLoop {
             };
             match event {
                 Some(Event::Log(level, text)) => {
+                    // One record for every sink: its stamp is the wall clock now.
+                    let record = log_record(level, &text);
                     if let Some(l) = &self.mcap {
                         locked(l)?.write_now(
                             ChannelId::Rosout,
                             mcap_log::unix_now_ns(),
-                            &log_record(level, &text),
+                            &record,
                         )?;
                     }
-                    rosout(&self.log, level, &text);
+                    if let Some(f) = &self.foxglove {
+                        f.write_now(ChannelId::Rosout, &record)?;
+                    }
+                    self.log.log(level, &text);
                 }
                 Some(Event::SetpointLogged { kind, wire, time_s }) => {
                     if let (Some(l), false) = (&self.mcap, wire.is_empty()) {
@@ -185,8 +207,16 @@ impl PublishLoop {
                             &wire,
                         )?;
                     }
+                    if let (Some(f), false) = (&self.foxglove, wire.is_empty()) {
+                        f.write_raw(
+                            foxglove::table_index(wire::setpoint_channel(kind)),
+                            mcap_log::sim_log_time_ns(time_s),
+                            &wire,
+                        );
+                    }
                 }
                 Some(Event::Stats(stats)) => {
+                    (self.status)(&stats);
                     let d = diagnostics(
                         &stats,
                         &self.hardware_id,
@@ -201,6 +231,9 @@ impl PublishLoop {
                         l.write_now(ChannelId::Diagnostics, mcap_log::unix_now_ns(), &d)?;
                         // Closes a chunk a second old while no sample comes (paused).
                         l.tick()?;
+                    }
+                    if let Some(f) = &self.foxglove {
+                        f.write_now(ChannelId::Diagnostics, &d)?;
                     }
                     if !self.publishers.publish(ChannelId::Diagnostics, d.into()) {
                         failures += 1;
