@@ -494,28 +494,39 @@ fn ramp_lag(
     }
 }
 
-/// Error, relative error, band and verdict of two means; judged where the spec lists the
-/// channel and both sides have `effective` effective samples.
+/// Error, relative error, band and verdict of a comparison of two means.
+type Judgement = (Option<f64>, Option<f64>, Option<f64>, Option<bool>);
+
+/// Two means, each with its standard error (trace, twin), compared; judged where `spec` is
+/// given. The one rule for holds, windows and curve bins.
+fn judge(
+    (trace_mean, trace_sem): (f64, f64),
+    (twin_mean, twin_sem): (f64, f64),
+    spec: Option<&ChannelTolerance>,
+) -> Judgement {
+    let error = twin_mean - trace_mean;
+    let band_value = spec.map(|t| band(t, trace_mean, trace_sem, twin_sem));
+    (
+        Some(error),
+        (trace_mean != 0.0).then(|| error / trace_mean.abs()),
+        band_value,
+        band_value.map(|w| error.abs() <= w),
+    )
+}
+
+/// [`judge`] of a window's or a curve bin's means; judged where the spec lists the channel
+/// and both sides have `effective` effective samples.
 fn judge_means(
     trace: Option<WindowStats>,
     twin: Option<WindowStats>,
     spec: Option<&ChannelTolerance>,
     effective: f64,
-) -> (Option<f64>, Option<f64>, Option<f64>, Option<bool>) {
+) -> Judgement {
     let (Some(a), Some(b)) = (trace, twin) else {
         return (None, None, None, None);
     };
-    let error = b.mean - a.mean;
     let judged = a.effective_samples >= effective && b.effective_samples >= effective;
-    let band_value = spec
-        .filter(|_| judged)
-        .map(|t| band(t, a.mean, a.sem, b.sem));
-    (
-        Some(error),
-        (a.mean != 0.0).then(|| error / a.mean.abs()),
-        band_value,
-        band_value.map(|w| error.abs() <= w),
-    )
+    judge((a.mean, a.sem), (b.mean, b.sem), spec.filter(|_| judged))
 }
 
 /// The samples of `s` in `[from_s, to_s)` with the setting of `input` in force at their
@@ -639,17 +650,7 @@ pub fn compare(
             let twin_stats = HoldStats::of(&twin_values);
             let spec = tolerance.channels.get(&q);
             let (error, relative_error, band_value, pass) = match (&trace_stats, &twin_stats) {
-                (Some(a), Some(b)) => {
-                    let error = b.mean - a.mean;
-                    let rel = (a.mean != 0.0).then(|| error / a.mean.abs());
-                    let band_value = spec.map(|t| band(t, a.mean, a.sem, b.sem));
-                    (
-                        Some(error),
-                        rel,
-                        band_value,
-                        band_value.map(|w| error.abs() <= w),
-                    )
-                }
+                (Some(a), Some(b)) => judge((a.mean, a.sem), (b.mean, b.sem), spec),
                 _ => (None, None, None, None),
             };
             // The step's start: the hold before, where it was judged as a hold.

@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::compare::{Comparison, CurveBin, WindowStats};
@@ -43,6 +44,44 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> BridgeError {
         path: path.to_path_buf(),
         reason: format!("drawing the figure: {e}"),
     }
+}
+
+/// A panel's chart on linear axes.
+type Axes<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A panel's axes: `x` across, up the side the range of the finite `values` with a margin,
+/// the caption and mesh drawn; `None` when no value is finite (nothing to show).
+fn axes<'a, 'b>(
+    path: &Path,
+    panel: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: String,
+    (x, x_desc): (std::ops::Range<f64>, &str),
+    values: impl Iterator<Item = f64>,
+) -> Result<Option<Axes<'a, 'b>>, BridgeError> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Ok(None);
+    }
+    let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
+    let mut chart = ChartBuilder::on(panel)
+        .caption(caption, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, (lo - pad)..(hi + pad))
+        .map_err(|e| plot_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| plot_err(path, e))?;
+    Ok(Some(chart))
 }
 
 pub fn draw(
@@ -100,19 +139,6 @@ pub fn draw(
                     }),
             )
             .collect();
-        let values = a
-            .iter()
-            .chain(&b)
-            .map(|p| p.1)
-            .chain(bands.iter().flat_map(|b| [b.2, b.3]))
-            .filter(|v| v.is_finite());
-        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
-        if !(lo.is_finite() && hi.is_finite()) {
-            continue;
-        }
-        let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
         let verdict = comparison.channels.get(q.key()).map_or(String::new(), |v| {
             if v.comparisons.iter().all(|c| *c == "holds") {
                 v.verdict.to_string()
@@ -120,19 +146,16 @@ pub fn draw(
                 format!("{} (by {})", v.verdict, v.comparisons.join(", "))
             }
         });
-        let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{label}: {verdict}"), ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
-            .map_err(|e| plot_err(path, e))?;
-        chart
-            .configure_mesh()
-            .x_desc("trace time (s)")
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(|e| plot_err(path, e))?;
+        let values = a
+            .iter()
+            .chain(&b)
+            .map(|p| p.1)
+            .chain(bands.iter().flat_map(|b| [b.2, b.3]));
+        let caption = format!("{label}: {verdict}");
+        let Some(mut chart) = axes(path, panel, caption, (t0..t1, "trace time (s)"), values)?
+        else {
+            continue;
+        };
         chart
             .draw_series(bands.iter().map(|(x0, x1, y0, y1)| {
                 Rectangle::new([(*x0, *y0), (*x1, *y1)], band_colour.mix(0.2).filled())
@@ -223,35 +246,18 @@ fn draw_curve(
                 hi.max(b.input_to * input_scale),
             )
         });
-    let (lo, hi) = a
+    if x1 <= x0 {
+        return Ok(());
+    }
+    let values = a
         .iter()
         .chain(&b)
         .map(|p| p.1)
-        .chain(bands.iter().flat_map(|b| [b.2, b.3]))
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
-    if !(lo.is_finite() && hi.is_finite() && x1 > x0) {
+        .chain(bands.iter().flat_map(|b| [b.2, b.3]));
+    let caption = format!("{label} against the {input}: {verdict}");
+    let Some(mut chart) = axes(path, panel, caption, (x0..x1, input_label), values)? else {
         return Ok(());
-    }
-    let pad = ((hi - lo) * 0.08).max(hi.abs().max(1e-12) * 1e-3);
-    let mut chart = ChartBuilder::on(panel)
-        .caption(
-            format!("{label} against the {input}: {verdict}"),
-            ("sans-serif", 18),
-        )
-        .margin(10)
-        .x_label_area_size(36)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))
-        .map_err(|e| plot_err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc(input_label)
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| plot_err(path, e))?;
+    };
     chart
         .draw_series(bands.iter().map(|(x0, x1, y0, y1)| {
             Rectangle::new([(*x0, *y0), (*x1, *y1)], band_colour.mix(0.2).filled())
