@@ -92,14 +92,17 @@ def run_liggghts(out, speed, modulus, step, warmup, measure, seed):
     subprocess.run(cmd, check=True)
 
 
-def run_twin(binary, out, speed, warmup, measure, seed):
+def run_twin(binary, out, speed, warmup, measure, seed, sets=()):
+    """The twin on the fixed gap, one thread; `sets` are further `--set KEY=VALUE`s."""
     os.makedirs(out, exist_ok=True)
     json_path = os.path.join(out, "twin.json")
     cmd = ["nice", "-n", "15", binary, "simulate",
            "--scene", os.path.join(REPO, "scenes", "fixed_gap.toml"),
            "--set", f"drive.speed_m_s={speed}", "--set", "effects.centripetal=false",
-           "--set", f"measure.warmup_s={warmup}", "--set", f"seed={seed}",
-           "--sim-time", str(warmup + measure), "--json", json_path]
+           "--set", f"measure.warmup_s={warmup}", "--set", f"seed={seed}"]
+    for kv in sets:
+        cmd += ["--set", kv]
+    cmd += ["--sim-time", str(warmup + measure), "--json", json_path]
     print("+", " ".join(cmd), flush=True)
     start = time.monotonic()
     with open(os.path.join(out, "twin.out"), "w") as log:

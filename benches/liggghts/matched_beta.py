@@ -20,7 +20,7 @@ import re
 import subprocess
 import tempfile
 
-from compare import HERE, read_liggghts, read_twin, run_liggghts, REPO
+from compare import HERE, REPO, read_liggghts, read_twin, run_liggghts, run_twin
 
 
 def oblique_beta(modulus, step):
@@ -33,21 +33,6 @@ def oblique_beta(modulus, step):
                               "-var", "dt", str(step)], cwd=d, check=True, capture_output=True,
                              text=True).stdout
     return float(re.search(r"beta=([-0-9.eE+]+)", out).group(1))
-
-
-def run_twin(binary, out, speed, warmup, measure, seed, beta):
-    os.makedirs(out, exist_ok=True)
-    json_path = os.path.join(out, "twin.json")
-    cmd = ["nice", "-n", "15", binary, "simulate",
-           "--scene", os.path.join(REPO, "scenes", "fixed_gap.toml"),
-           "--set", f"drive.speed_m_s={speed}", "--set", "effects.centripetal=false",
-           "--set", f"measure.warmup_s={warmup}", "--set", f"seed={seed}",
-           "--set", f"contact.tangential_restitution={beta:.3f}",
-           "--sim-time", str(warmup + measure), "--json", json_path]
-    print("+", " ".join(cmd), flush=True)
-    with open(os.path.join(out, "twin.out"), "w") as log:
-        subprocess.run(cmd, check=True, stdout=log, env={**os.environ, "RAYON_NUM_THREADS": "1"})
-    return json_path
 
 
 def main():
@@ -76,7 +61,8 @@ def main():
         twin_dir = os.path.join(a.out, f"twin_U{a.speed}_beta{beta:.3f}")
         twin_json = os.path.join(twin_dir, "twin.json")
         if not (a.reuse and os.path.exists(twin_json)):
-            run_twin(a.twin, twin_dir, a.speed, a.warmup, a.measure, a.seed, beta)
+            run_twin(a.twin, twin_dir, a.speed, a.warmup, a.measure, a.seed,
+                     [f"contact.tangential_restitution={beta:.3f}"])
         soft, _ = read_liggghts(soft_dir)
         twin, _ = read_twin(twin_json)
         rows.append((modulus, beta, soft, twin))
