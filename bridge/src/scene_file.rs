@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use twin::engine::CheckpointFile;
 use twin::scene::Override;
-use twin::{Checkpoint, Engine, Scene};
+use twin::{Checkpoint, Engine, Scene, SetpointKind};
 
 use crate::tiers::{TierArgs, TierChoice, TierName};
 use crate::BridgeError;
@@ -22,7 +22,9 @@ pub struct SceneArgs {
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Start from a checkpoint (`sheartwin simulate --save-state`) instead of a new bed: sim
-    /// time goes on from the checkpoint's (and the node's `reset` returns to it).
+    /// time goes on from the checkpoint's (and the node's `reset` returns to it), at the
+    /// speed and load it was saved at unless `--set drive.speed_m_s=` or `drive.load_pa=`
+    /// names another.
     #[arg(long, value_name = "FILE.json")]
     pub load_state: Option<PathBuf>,
     #[command(flatten)]
@@ -56,8 +58,34 @@ impl SceneArgs {
             .as_deref()
             .map(load_checkpoint)
             .transpose()?;
-        self.tier.engine(scene, default, checkpoint.as_ref())
+        let (mut engine, choice) = self.tier.engine(scene, default, checkpoint.as_ref())?;
+        if checkpoint.is_some() {
+            // A checkpoint carries the speed and load it was saved at; a `--set` of either
+            // is the operating point asked for, and wins over it.
+            for kind in drive_overrides(&self.sets)? {
+                let value = match kind {
+                    SetpointKind::Speed => scene.drive.speed_m_s,
+                    SetpointKind::Load => scene.drive.load_pa,
+                };
+                engine.apply(kind, value)?;
+            }
+        }
+        Ok((engine, choice))
     }
+}
+
+/// The setpoints that `sets` name (`drive.speed_m_s`, `drive.load_pa`), in order.
+fn drive_overrides(sets: &[String]) -> Result<Vec<SetpointKind>, BridgeError> {
+    let mut kinds = Vec::new();
+    for o in parse_overrides(sets)? {
+        let named = SetpointKind::ALL
+            .into_iter()
+            .find(|k| o.path.len() == 2 && o.path[0] == "drive" && o.path[1] == k.field());
+        if let Some(kind) = named.filter(|k| !kinds.contains(k)) {
+            kinds.push(kind);
+        }
+    }
+    Ok(kinds)
 }
 
 /// A sim-time argument (`--sim-time`, `--duration`): finite, positive and at most

@@ -149,6 +149,30 @@ fn simulate_writes_the_summary_and_checkpoints_round_trip() {
         "the setpoint travels with the state"
     );
 
+    // A speed or load named by --set is the operating point asked for: it wins over the
+    // checkpoint's (it was silently ignored before).
+    let o = sheartwin(&[
+        "simulate",
+        "--scene",
+        "scenes/small.toml",
+        "--load-state",
+        state.to_str().unwrap(),
+        "--set",
+        "drive.speed_m_s=0.4",
+        "--set",
+        "drive.load_pa=2500",
+        "--sim-time",
+        "0.001",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(s["steps"], 1500);
+    assert_eq!(s["trough_speed_m_s"], 0.4);
+    assert_eq!(s["load_setpoint_pa"], 2500.0);
+
     // A checkpoint of another scene is refused with a reason.
     let state = state.to_str().unwrap();
     assert_refused(

@@ -31,6 +31,21 @@ pub struct StudyFile {
     /// Error bands the findings are stated for, fractions (default 5 %, 10 %, 15 %).
     #[serde(default = "default_bands")]
     pub bands: Vec<f64>,
+    /// With it, the report also draws the paper's comparison: wall stresses against the
+    /// shear rate U/H at every point, with fitted log-log slopes.
+    pub comparison: Option<Comparison>,
+}
+
+/// The paper's comparison (its Figs. 9 and 10) drawn from the study's points.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Comparison {
+    /// Solve the continuum tier at every point beside the particle runs.
+    #[serde(default)]
+    pub continuum: bool,
+    /// A soft-sphere DEM's points (JSON, relative to the study file; written by
+    /// `benches/liggghts/comparison.py`), drawn beside the twin's where one matches a point.
+    pub dem: Option<PathBuf>,
 }
 
 /// The reference: every run is this scene, at a point, with knob settings on top.
@@ -45,6 +60,10 @@ pub struct Reference {
     /// Seeds of the reference's beds at each point; their spread is the noise floor. The
     /// knob runs use the first.
     pub seeds: Vec<u64>,
+    /// A checkpoint of the reference scene (relative to the study file) that the beds of
+    /// its points start from instead of a new bed, sheared `measure.prepare_s` at each point
+    /// from there: a bed already sheared long enough to forget its packing.
+    pub start: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -95,6 +114,8 @@ pub struct Point {
     pub scene: Option<PathBuf>,
     #[serde(default)]
     pub set: Vec<String>,
+    /// A checkpoint its bed starts from (as `reference.start`), relative to the study file.
+    pub start: Option<PathBuf>,
 }
 
 /// A knob: a list of settings, ordered from the most accurate to the cheapest, each a set
@@ -180,6 +201,13 @@ impl StudyFile {
         if self.points.is_empty() {
             return Err("points: must list at least one operating point".into());
         }
+        let starts = self.reference.start.is_some() || self.points.iter().any(|p| p.start.is_some());
+        if starts && self.reference.seeds.len() > 1 {
+            return Err(format!(
+                "reference.seeds = {:?}: beds started from a checkpoint are the same bed whatever the seed, so a study with a `start` takes one seed",
+                self.reference.seeds
+            ));
+        }
         if self.bands.is_empty()
             || self
                 .bands
@@ -226,6 +254,17 @@ impl StudyFile {
                 .map_err(|e| format!("{text:?}: {e}"))?;
         }
         Ok(())
+    }
+
+    /// The checkpoint a point's bed starts from, relative to the study file's directory: its
+    /// own `start`, else the reference's when the point keeps the reference scene.
+    pub fn start_path(&self, base: &Path, point: &Point) -> Option<PathBuf> {
+        let start = match (&point.start, &point.scene) {
+            (Some(own), _) => Some(own),
+            (None, None) => self.reference.start.as_ref(),
+            (None, Some(_)) => None,
+        };
+        start.map(|p| base.join(p))
     }
 
     /// The reference scene of a point, relative to the study file's directory.

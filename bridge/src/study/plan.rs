@@ -3,7 +3,7 @@
 //! physics code), so a result on disk is reused exactly when nothing it depends on changed.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -25,6 +25,8 @@ pub struct Bed {
     pub prepare_s: f64,
     /// The bed's scene (TOML), every field resolved.
     pub scene_toml: String,
+    /// The checkpoint it starts from (`start` in the study file); a new bed when `None`.
+    pub start: Option<PathBuf>,
 }
 
 /// A measuring run: from its bed, `warmup_s` then `window_s` at its own settings, one thread.
@@ -127,11 +129,21 @@ impl Plan {
                     point.label
                 ))
             })?;
+            let start = match study.start_path(base, point) {
+                Some(path) => {
+                    let bytes = std::fs::read(&path).map_err(|e| BridgeError::io(&path, e))?;
+                    Some(Start {
+                        hash: hex(&Sha256::digest(&bytes)[..8]),
+                        path,
+                    })
+                }
+                None => None,
+            };
             for (k, &seed) in study.reference.seeds.iter().enumerate() {
                 // The first seed carries every knob; the others only the reference.
                 let settings_list: &[Vec<Setting>] = if k == 0 { &combos } else { &combos[..1] };
                 for settings in settings_list {
-                    match plan.add(study, &at_point, &point.label, seed, settings) {
+                    match plan.add(study, &at_point, &point.label, seed, settings, start.as_ref()) {
                         Ok(()) => {}
                         Err(reason) if !settings.is_empty() => plan.skipped.push(Skipped {
                             point: point.label.clone(),
@@ -184,6 +196,7 @@ impl Plan {
         point: &str,
         seed: u64,
         settings: &[Setting],
+        start: Option<&Start>,
     ) -> Result<(), String> {
         let m = &study.measure;
         let knob_sets: Vec<String> = settings.iter().flat_map(|s| s.set.clone()).collect();
@@ -198,7 +211,14 @@ impl Plan {
         seed_set.extend(shaping);
         let bed_scene = resolve(at_point, &seed_set, m.prepare_s.max(0.0))?;
         let bed_toml = bed_scene.to_toml();
-        let bed_key = hash(&["bed", PHYSICS_HASH, &bed_toml, &m.prepare_s.to_string()]);
+        let start_hash = start.map_or("new", |s| s.hash.as_str());
+        let bed_key = hash(&[
+            "bed",
+            PHYSICS_HASH,
+            &bed_toml,
+            &m.prepare_s.to_string(),
+            start_hash,
+        ]);
         let mut run_sets = vec![format!("seed={seed}")];
         run_sets.extend(knob_sets);
         let run_scene = resolve(at_point, &run_sets, m.warmup_s)?;
@@ -219,6 +239,7 @@ impl Plan {
                 particles: bed_scene.bead_count(),
                 prepare_s: m.prepare_s,
                 scene_toml: bed_toml,
+                start: start.map(|s| s.path.clone()),
             });
         }
         if !self.runs.iter().any(|r| r.key == run_key) {
@@ -376,6 +397,12 @@ fn resolve(scene: &Scene, sets: &[String], warmup_s: f64) -> Result<Scene, Strin
     Ok(out)
 }
 
+/// A checkpoint a point's beds start from, and a digest of its bytes (part of their key).
+struct Start {
+    path: PathBuf,
+    hash: String,
+}
+
 /// A short hex digest of the parts.
 pub fn hash(parts: &[&str]) -> String {
     let mut h = Sha256::new();
@@ -383,8 +410,9 @@ pub fn hash(parts: &[&str]) -> String {
         h.update(p.as_bytes());
         h.update([0u8]);
     }
-    h.finalize()[..8]
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    hex(&h.finalize()[..8])
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

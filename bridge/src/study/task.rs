@@ -13,6 +13,7 @@ use twin::engine::CheckpointFile;
 use twin::{Checkpoint, Engine, Scene, Twin};
 
 use super::plan::{Bed, Plan, Run, Task, Timing};
+use crate::scene_file::load_checkpoint;
 use crate::BridgeError;
 
 /// What a measuring run writes: its run and the twin's summary of it.
@@ -172,7 +173,16 @@ fn ensure_bed(layout: &Layout, bed: &Bed) -> Result<Checkpoint, BridgeError> {
         return read_bed(&path);
     }
     let scene = scene_of(&bed.scene_toml)?;
-    let mut twin = Twin::new(&scene)?;
+    let mut twin = match &bed.start {
+        Some(start) => {
+            let mut twin = Twin::from_checkpoint(&scene, &load_checkpoint(start)?)?;
+            // The checkpoint carries the speed and load it was saved at; the bed is the point's.
+            twin.set_speed(scene.drive.speed_m_s)?;
+            twin.set_load(scene.drive.load_pa)?;
+            twin
+        }
+        None => Twin::new(&scene)?,
+    };
     twin.set_threads(1)?;
     twin.advance(steps(&scene, bed.prepare_s));
     let checkpoint = Engine::checkpoint(&twin);
