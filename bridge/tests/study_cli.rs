@@ -318,3 +318,108 @@ fn bad_study_files_name_the_field() {
         &["point \"fast\"", "drive.speed_m_s"],
     );
 }
+
+/// `[comparison]`: the paper's comparison from a study's points. Beds start from a
+/// checkpoint saved at 2 m/s, so each point's speed proves the point's setpoint won; the
+/// continuum tier holds the load setpoint exactly under load control and scales as U^2 on
+/// a fixed gap (no gravity in it, no other scale); a DEM file's points are matched by
+/// control, speed and load (a stand-in file with made-up numbers: matching is tested
+/// here, not physics).
+#[test]
+fn a_comparison_study_fits_stresses_against_the_shear_rate() {
+    let dir = study_dir("comparison");
+    std::fs::create_dir_all(&dir).unwrap();
+    let start = dir.join("start.json");
+    let o = sheartwin(&[
+        "simulate",
+        "--scene",
+        "scenes/small.toml",
+        "--set",
+        "time.step_s=2e-6",
+        "--set",
+        "drive.speed_m_s=2.0",
+        "--sim-time",
+        "0.001",
+        "--save-state",
+        path_str(&start),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dem = dir.join("dem.json");
+    let stress = r#"{"top": [900.0, 9.0], "bottom": [950.0, 9.0]}"#;
+    std::fs::write(
+        &dem,
+        format!(
+            r#"{{"code": "Stand-in (test)", "points": [
+              {{"control": "load", "speed_m_s": 1.4, "load_pa": 5000.0, "film_thickness_m": [0.0046, 1e-6],
+                "normal_stress_pa": {stress}, "shear_stress_pa": {stress}}},
+              {{"control": "gap", "speed_m_s": 2.8, "film_thickness_m": [0.004, 0.0],
+                "normal_stress_pa": {stress}, "shear_stress_pa": {stress}}}]}}"#
+        ),
+    )
+    .unwrap();
+    let small = repo().join("scenes/small.toml");
+    let gap = r#"["beads.solid_fraction=0.52", "effects.floating_lid=false""#;
+    let study = dir.join("comparison.toml");
+    std::fs::write(
+        &study,
+        format!(
+            "name = \"tinycomparison\"\n\
+             [reference]\nscene = {small:?}\nset = [\"time.step_s=2e-6\"]\nseeds = [1]\nstart = {start:?}\n\
+             [measure]\nprepare_s = 0.001\nwarmup_s = 0.0005\nwindow_s = 0.002\n\
+             [timing]\nsim_s = 0.0005\nrepeats = 1\n\
+             [comparison]\ncontinuum = true\ndem = {dem:?}\n\
+             [[points]]\nlabel = \"U1.4\"\nset = [\"drive.speed_m_s=1.4\"]\n\
+             [[points]]\nlabel = \"U2.8\"\nset = [\"drive.speed_m_s=2.8\"]\n\
+             [[points]]\nlabel = \"gap U1.4\"\nscene = {small:?}\nset = {gap}, \"drive.speed_m_s=1.4\"]\n\
+             [[points]]\nlabel = \"gap U2.8\"\nscene = {small:?}\nset = {gap}, \"drive.speed_m_s=2.8\"]\n"
+        ),
+    )
+    .unwrap();
+    let o = sheartwin(&["study", path_str(&study), "--out", path_str(&dir)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("report/comparison.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = c["rows"].as_array().unwrap();
+    let of = |source: &str| -> Vec<&serde_json::Value> {
+        rows.iter().filter(|r| r["source"] == source).collect()
+    };
+    assert_eq!(of("particle").len(), 4);
+    assert_eq!(of("continuum").len(), 4);
+    assert_eq!(of("Stand-in").len(), 2, "{rows:?}");
+    for r in of("particle") {
+        let asked = if r["point"].as_str().unwrap().ends_with("U1.4") { 1.4 } else { 2.8 };
+        assert_eq!(r["speed_m_s"], asked, "the bed kept its checkpoint's speed: {r}");
+        let rate = r["shear_rate_1_s"]["mean"].as_f64().unwrap();
+        let film = r["film_thickness_m"]["mean"].as_f64().unwrap();
+        assert!((rate * film / asked - 1.0).abs() < 1e-12, "{r}");
+    }
+    for r in of("continuum").iter().filter(|r| r["control"] == "load") {
+        let normal = r["stresses"]["normal_stress_pa.top"]["mean"].as_f64().unwrap();
+        assert!((normal / 5000.0 - 1.0).abs() < 1e-6, "{r}");
+    }
+    let notes = c["notes"].as_array().unwrap();
+    assert_eq!(notes.len(), 2, "one per study point the DEM lacks: {notes:?}");
+    let fit = |source: &str, series: &str, channel: &str| -> (f64, f64) {
+        let f = c["fits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["source"] == source && f["series"] == series && f["channel"] == channel)
+            .unwrap_or_else(|| panic!("no fit {source} {series} {channel}"));
+        (f["slope"].as_f64().unwrap(), f["slope_sem"].as_f64().unwrap_or(f64::NAN))
+    };
+    // Under load control the normal stress is the setpoint at any shear rate.
+    assert!(fit("continuum", "load control", "normal_stress_pa.top").0.abs() < 1e-6);
+    // Rigid grains in a fixed gap without gravity: everything goes as U^2.
+    let (slope, _) = fit("continuum", "fixed gap", "normal_stress_pa.top");
+    assert!((slope - 2.0).abs() < 1e-3, "{slope}");
+    // Two points with errors: the slope's error is theirs alone (no scatter to scale it by).
+    let (slope, sem) = fit("particle", "fixed gap", "shear_stress_pa.top");
+    assert!(slope.is_finite() && sem.is_finite() && sem > 0.0, "{slope} {sem}");
+    let md = std::fs::read_to_string(dir.join("report/comparison.md")).unwrap();
+    assert!(md.contains("| particle | fixed gap | shear_stress_pa.top |"), "{md}");
+    let png = std::fs::read(dir.join("report/comparison.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+}

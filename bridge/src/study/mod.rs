@@ -5,6 +5,7 @@
 //! ([`slurm`]); [`report`] judges every case against the reference with its statistical
 //! resolution and states the findings, [`figure`] draws them. See `docs/src/study.md`.
 
+pub mod comparison;
 pub mod figure;
 pub mod file;
 pub mod local;
@@ -78,6 +79,8 @@ pub struct Study {
     pub file: StudyFile,
     pub plan: Plan,
     pub layout: Layout,
+    /// The study file's directory: what its paths are relative to.
+    pub base: PathBuf,
 }
 
 impl Study {
@@ -89,6 +92,7 @@ impl Study {
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
         let plan = Plan::of(&file, base)?;
+        let base = base.to_path_buf();
         let root = args
             .out
             .clone()
@@ -97,6 +101,7 @@ impl Study {
             file,
             plan,
             layout: Layout { root },
+            base,
         })
     }
 }
@@ -187,6 +192,14 @@ pub fn run(
     std::fs::write(&md, report::markdown(&report)).map_err(|e| BridgeError::io(&md, e))?;
     let mut written = vec![json, md];
     written.extend(figure::draw_all(&report, &dir)?);
+    if study.file.comparison.is_some() {
+        let c = comparison::collect(&study.file, &study.plan, &study.layout, &study.base)?;
+        let json = dir.join("comparison.json");
+        task::write_whole(&json, &c)?;
+        let md = dir.join("comparison.md");
+        std::fs::write(&md, comparison::markdown(&c)).map_err(|e| BridgeError::io(&md, e))?;
+        written.extend([json, md, comparison::figure(&c, &dir.join("comparison.png"))?]);
+    }
     Ok(Done::Report {
         outcome,
         written,
