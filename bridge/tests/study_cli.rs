@@ -377,10 +377,9 @@ fn a_comparison_study_fits_stresses_against_the_shear_rate() {
     .unwrap();
     let o = sheartwin(&["study", path_str(&study), "--out", path_str(&dir)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let c: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("report/comparison.json")).unwrap(),
-    )
-    .unwrap();
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report/comparison.json")).unwrap())
+            .unwrap();
     let rows = c["rows"].as_array().unwrap();
     let of = |source: &str| -> Vec<&serde_json::Value> {
         rows.iter().filter(|r| r["source"] == source).collect()
@@ -389,18 +388,31 @@ fn a_comparison_study_fits_stresses_against_the_shear_rate() {
     assert_eq!(of("continuum").len(), 4);
     assert_eq!(of("Stand-in").len(), 2, "{rows:?}");
     for r in of("particle") {
-        let asked = if r["point"].as_str().unwrap().ends_with("U1.4") { 1.4 } else { 2.8 };
-        assert_eq!(r["speed_m_s"], asked, "the bed kept its checkpoint's speed: {r}");
+        let asked = if r["point"].as_str().unwrap().ends_with("U1.4") {
+            1.4
+        } else {
+            2.8
+        };
+        assert_eq!(
+            r["speed_m_s"], asked,
+            "the bed kept its checkpoint's speed: {r}"
+        );
         let rate = r["shear_rate_1_s"]["mean"].as_f64().unwrap();
         let film = r["film_thickness_m"]["mean"].as_f64().unwrap();
         assert!((rate * film / asked - 1.0).abs() < 1e-12, "{r}");
     }
     for r in of("continuum").iter().filter(|r| r["control"] == "load") {
-        let normal = r["stresses"]["normal_stress_pa.top"]["mean"].as_f64().unwrap();
+        let normal = r["stresses"]["normal_stress_pa.top"]["mean"]
+            .as_f64()
+            .unwrap();
         assert!((normal / 5000.0 - 1.0).abs() < 1e-6, "{r}");
     }
     let notes = c["notes"].as_array().unwrap();
-    assert_eq!(notes.len(), 2, "one per study point the DEM lacks: {notes:?}");
+    assert_eq!(
+        notes.len(),
+        2,
+        "one per study point the DEM lacks: {notes:?}"
+    );
     let fit = |source: &str, series: &str, channel: &str| -> (f64, f64) {
         let f = c["fits"]
             .as_array()
@@ -408,18 +420,32 @@ fn a_comparison_study_fits_stresses_against_the_shear_rate() {
             .iter()
             .find(|f| f["source"] == source && f["series"] == series && f["channel"] == channel)
             .unwrap_or_else(|| panic!("no fit {source} {series} {channel}"));
-        (f["slope"].as_f64().unwrap(), f["slope_sem"].as_f64().unwrap_or(f64::NAN))
+        (
+            f["slope"].as_f64().unwrap(),
+            f["slope_sem"].as_f64().unwrap_or(f64::NAN),
+        )
     };
     // Under load control the normal stress is the setpoint at any shear rate.
-    assert!(fit("continuum", "load control", "normal_stress_pa.top").0.abs() < 1e-6);
+    assert!(
+        fit("continuum", "load control", "normal_stress_pa.top")
+            .0
+            .abs()
+            < 1e-6
+    );
     // Rigid grains in a fixed gap without gravity: everything goes as U^2.
     let (slope, _) = fit("continuum", "fixed gap", "normal_stress_pa.top");
     assert!((slope - 2.0).abs() < 1e-3, "{slope}");
     // Two points with errors: the slope's error is theirs alone (no scatter to scale it by).
     let (slope, sem) = fit("particle", "fixed gap", "shear_stress_pa.top");
-    assert!(slope.is_finite() && sem.is_finite() && sem > 0.0, "{slope} {sem}");
+    assert!(
+        slope.is_finite() && sem.is_finite() && sem > 0.0,
+        "{slope} {sem}"
+    );
     let md = std::fs::read_to_string(dir.join("report/comparison.md")).unwrap();
-    assert!(md.contains("| particle | fixed gap | shear_stress_pa.top |"), "{md}");
+    assert!(
+        md.contains("| particle | fixed gap | shear_stress_pa.top |"),
+        "{md}"
+    );
     let png = std::fs::read(dir.join("report/comparison.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
 }

@@ -125,7 +125,11 @@ pub fn collect(
     let mut notes = Vec::new();
     let mut particle_cpu_s = 0.0;
     let mut reference_wall = BTreeMap::new();
-    for case in plan.cases.iter().filter(|c| c.seed == study.reference.seeds[0]) {
+    for case in plan
+        .cases
+        .iter()
+        .filter(|c| c.seed == study.reference.seeds[0])
+    {
         let run = plan.run(&case.run);
         let result: RunResult = read(&layout.run_result(&run.key))?;
         let scene = Scene::from_toml(&run.scene_toml)?;
@@ -145,7 +149,13 @@ pub fn collect(
         if case.is_reference() {
             reference_wall.insert(case.point.clone(), wall_s / (run.warmup_s + run.window_s));
         }
-        rows.push(row(&case.point, source, &scene, &result.summary, real_time_factor)?);
+        rows.push(row(
+            &case.point,
+            source,
+            &scene,
+            &result.summary,
+            real_time_factor,
+        )?);
         if settings.continuum && case.is_reference() {
             match continuum_row(&case.point, &scene) {
                 Ok(r) => rows.push(r),
@@ -273,8 +283,8 @@ fn dem_rows(
     let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
     let mut file: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-    let points: Vec<DemPoint> = serde_json::from_value(file["points"].take())
-        .map_err(|e| bad(format!("points: {e}")))?;
+    let points: Vec<DemPoint> =
+        serde_json::from_value(file["points"].take()).map_err(|e| bad(format!("points: {e}")))?;
     let code = file["code"].as_str().unwrap_or("DEM").to_string();
     let source = code.split(" (").next().unwrap_or("DEM").to_string();
     let particle: Vec<Row> = rows
@@ -312,7 +322,13 @@ fn dem_rows(
             let &(mean, sem) = table
                 .get(wall)
                 .ok_or_else(|| bad(format!("a point has no {path}")))?;
-            stresses.insert(path.to_string(), Value { mean: mean.abs(), sem });
+            stresses.insert(
+                path.to_string(),
+                Value {
+                    mean: mean.abs(),
+                    sem,
+                },
+            );
         }
         rows.push(Row {
             point: p.point.clone(),
@@ -345,19 +361,28 @@ fn fits(rows: &[Row]) -> Vec<Fit> {
         loads.dedup();
         let mut series: Vec<(String, Vec<&Row>, &[&str])> = vec![(
             "load control".into(),
-            mine.iter().filter(|r| r.control == Control::Load).copied().collect(),
+            mine.iter()
+                .filter(|r| r.control == Control::Load)
+                .copied()
+                .collect(),
             &STRESSES,
         )];
         for load in loads {
             series.push((
                 format!("load control, P = {}", kilopascals(load)),
-                mine.iter().filter(|r| r.load_pa == Some(load)).copied().collect(),
+                mine.iter()
+                    .filter(|r| r.load_pa == Some(load))
+                    .copied()
+                    .collect(),
                 &["shear_stress_pa.top", "shear_stress_pa.bottom"],
             ));
         }
         series.push((
             "fixed gap".into(),
-            mine.iter().filter(|r| r.control == Control::Gap).copied().collect(),
+            mine.iter()
+                .filter(|r| r.control == Control::Gap)
+                .copied()
+                .collect(),
             &STRESSES,
         ));
         for (name, members, channels) in series {
@@ -400,7 +425,8 @@ pub fn log_slope(points: &[(Value, Value)]) -> Option<(f64, f64, f64)> {
     let sy: Vec<f64> = points.iter().map(|(_, y)| y.sem / y.mean).collect();
     // Weighted only when every error is known and one is not zero; otherwise the scatter
     // about the line is the error.
-    let weighted = sy.iter().chain(&sx).all(|s| s.is_finite()) && sy.iter().chain(&sx).any(|s| *s > 0.0);
+    let weighted =
+        sy.iter().chain(&sx).all(|s| s.is_finite()) && sy.iter().chain(&sx).any(|s| *s > 0.0);
     let mut slope = 0.0;
     let mut result = None;
     // The shear rate's error enters through the slope: iterate to its fixed point.
@@ -474,14 +500,16 @@ pub fn markdown(c: &Comparison) -> String {
             r.point,
             r.source,
             r.speed_m_s,
-            r.load_pa.map_or("fixed gap".to_string(), |p| format!("{p:.0}")),
+            r.load_pa
+                .map_or("fixed gap".to_string(), |p| format!("{p:.0}")),
             plus_minus(&r.film_thickness_m, 1e3, 4),
             r.shear_rate_1_s.mean,
             s("normal_stress_pa.top"),
             s("shear_stress_pa.top"),
             s("normal_stress_pa.bottom"),
             s("shear_stress_pa.bottom"),
-            r.real_time_factor.map_or("-".to_string(), |x| format!("{x:.2e}"))
+            r.real_time_factor
+                .map_or("-".to_string(), |x| format!("{x:.2e}"))
         );
     }
     text += &format!(
@@ -497,7 +525,13 @@ pub fn markdown(c: &Comparison) -> String {
 /// `mean ± sem` at `decimals`, the error left out where it is unknown.
 fn plus_minus(v: &Value, scale: f64, decimals: usize) -> String {
     if v.sem.is_finite() {
-        format!("{:.*} ± {:.*}", decimals, v.mean * scale, decimals, v.sem * scale)
+        format!(
+            "{:.*} ± {:.*}",
+            decimals,
+            v.mean * scale,
+            decimals,
+            v.sem * scale
+        )
     } else {
         format!("{:.*}", decimals, v.mean * scale)
     }
@@ -552,7 +586,8 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
         (&panels[0], "normal_stress_pa.top", "lid normal stress (Pa)"),
         (&panels[1], "shear_stress_pa.top", "lid shear stress (Pa)"),
     ] {
-        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
+        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) =
+            (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
         for r in &c.rows {
             let v = r.stresses[channel].mean;
             x_lo = x_lo.min(r.shear_rate_1_s.mean);
@@ -590,14 +625,21 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
             let at = |r: &Row| (lg(r.shear_rate_1_s.mean), lg(r.stresses[channel].mean));
             // Error bars: one standard error.
             chart
-                .draw_series(mine.iter().filter(|r| r.stresses[channel].sem.is_finite()).map(|r| {
-                    let v = r.stresses[channel];
-                    let x = lg(r.shear_rate_1_s.mean);
-                    PathElement::new(
-                        vec![(x, lg((v.mean - v.sem).max(y_lo / 1.5))), (x, lg(v.mean + v.sem))],
-                        colour_of(r).stroke_width(2),
-                    )
-                }))
+                .draw_series(
+                    mine.iter()
+                        .filter(|r| r.stresses[channel].sem.is_finite())
+                        .map(|r| {
+                            let v = r.stresses[channel];
+                            let x = lg(r.shear_rate_1_s.mean);
+                            PathElement::new(
+                                vec![
+                                    (x, lg((v.mean - v.sem).max(y_lo / 1.5))),
+                                    (x, lg(v.mean + v.sem)),
+                                ],
+                                colour_of(r).stroke_width(2),
+                            )
+                        }),
+                )
                 .map_err(|x| e(&x))?;
             let kind = Marker::of(source);
             chart
@@ -638,7 +680,9 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
                     "particle, {}: slope {:.2} ± {:.2}",
                     fit.series, fit.slope, fit.slope_sem
                 ))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
@@ -658,8 +702,16 @@ fn fit_line(members: &[&Row], channel: &str, slope: f64) -> Option<Vec<(f64, f64
         return None;
     }
     let n = members.len() as f64;
-    let mx = members.iter().map(|r| r.shear_rate_1_s.mean.ln()).sum::<f64>() / n;
-    let my = members.iter().map(|r| r.stresses[channel].mean.ln()).sum::<f64>() / n;
+    let mx = members
+        .iter()
+        .map(|r| r.shear_rate_1_s.mean.ln())
+        .sum::<f64>()
+        / n;
+    let my = members
+        .iter()
+        .map(|r| r.stresses[channel].mean.ln())
+        .sum::<f64>()
+        / n;
     let (lo, hi) = members.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
         (lo.min(r.shear_rate_1_s.mean), hi.max(r.shear_rate_1_s.mean))
     });
@@ -730,7 +782,10 @@ mod tests {
     fn scatter_beyond_the_errors_widens_the_slope_error() {
         let tight = [(100.0, 1.0e4), (200.0, 4.4e4), (400.0, 1.5e5)];
         let points = |rel: f64| -> Vec<(Value, Value)> {
-            tight.iter().map(|&(x, y)| (v(x, 0.0), v(y, rel * y))).collect()
+            tight
+                .iter()
+                .map(|&(x, y)| (v(x, 0.0), v(y, rel * y)))
+                .collect()
         };
         let (_, small_errors, chi2_small) = log_slope(&points(1e-4)).unwrap();
         let (_, large_errors, chi2_large) = log_slope(&points(0.5)).unwrap();
@@ -744,7 +799,9 @@ mod tests {
     fn the_shear_rate_error_enters_through_the_slope() {
         let base = [(100.0, 1.0e4), (200.0, 4.0e4), (400.0, 1.6e5)];
         let with = |sx: f64| -> Vec<(Value, Value)> {
-            base.iter().map(|&(x, y)| (v(x, sx * x), v(y, 0.01 * y))).collect()
+            base.iter()
+                .map(|&(x, y)| (v(x, sx * x), v(y, 0.01 * y)))
+                .collect()
         };
         let (s0, e0, _) = log_slope(&with(0.0)).unwrap();
         let (s1, e1, _) = log_slope(&with(0.02)).unwrap();
@@ -774,6 +831,8 @@ mod tests {
     fn one_shear_rate_or_one_point_fits_nothing() {
         assert!(log_slope(&[(v(100.0, 0.0), v(1.0, 0.1))]).is_none());
         assert!(log_slope(&[(v(100.0, 0.0), v(1.0, 0.1)), (v(100.0, 0.0), v(2.0, 0.1))]).is_none());
-        assert!(log_slope(&[(v(100.0, 0.0), v(-1.0, 0.1)), (v(200.0, 0.0), v(2.0, 0.1))]).is_none());
+        assert!(
+            log_slope(&[(v(100.0, 0.0), v(-1.0, 0.1)), (v(200.0, 0.0), v(2.0, 0.1))]).is_none()
+        );
     }
 }

@@ -201,7 +201,8 @@ impl StudyFile {
         if self.points.is_empty() {
             return Err("points: must list at least one operating point".into());
         }
-        let starts = self.reference.start.is_some() || self.points.iter().any(|p| p.start.is_some());
+        let starts =
+            self.reference.start.is_some() || self.points.iter().any(|p| p.start.is_some());
         if starts && self.reference.seeds.len() > 1 {
             return Err(format!(
                 "reference.seeds = {:?}: beds started from a checkpoint are the same bed whatever the seed, so a study with a `start` takes one seed",

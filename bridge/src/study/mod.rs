@@ -198,7 +198,11 @@ pub fn run(
         task::write_whole(&json, &c)?;
         let md = dir.join("comparison.md");
         std::fs::write(&md, comparison::markdown(&c)).map_err(|e| BridgeError::io(&md, e))?;
-        written.extend([json, md, comparison::figure(&c, &dir.join("comparison.png"))?]);
+        written.extend([
+            json,
+            md,
+            comparison::figure(&c, &dir.join("comparison.png"))?,
+        ]);
     }
     Ok(Done::Report {
         outcome,

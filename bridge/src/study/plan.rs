@@ -143,7 +143,14 @@ impl Plan {
                 // The first seed carries every knob; the others only the reference.
                 let settings_list: &[Vec<Setting>] = if k == 0 { &combos } else { &combos[..1] };
                 for settings in settings_list {
-                    match plan.add(study, &at_point, &point.label, seed, settings, start.as_ref()) {
+                    match plan.add(
+                        study,
+                        &at_point,
+                        &point.label,
+                        seed,
+                        settings,
+                        start.as_ref(),
+                    ) {
                         Ok(()) => {}
                         Err(reason) if !settings.is_empty() => plan.skipped.push(Skipped {
                             point: point.label.clone(),
