@@ -22,6 +22,8 @@ pub mod error;
 pub mod export;
 pub mod foxglove;
 pub mod hil;
+#[cfg(test)]
+mod hostile_input;
 pub mod import;
 pub mod mcap_log;
 pub mod node;

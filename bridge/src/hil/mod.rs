@@ -12,8 +12,8 @@ mod compare;
 mod lag;
 mod plot;
 mod rig;
-mod spec;
-mod trace;
+pub(crate) mod spec;
+pub(crate) mod trace;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 
 use mcap::io::MessageReader;
 use mcap::sans_io::{
-    IndexedReadEvent, IndexedReader, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReaderOptions,
+    SummaryReadEvent, SummaryReader, SummaryReaderOptions,
 };
 use mcap::{McapError, Message, Summary, MAGIC};
 use msgs::cdr::from_cdr;
@@ -55,6 +56,16 @@ fn truncated(path: &Path) -> BridgeError {
         path,
         "truncated MCAP (no summary and footer: was the run killed?); `sheartwin recover` rewrites its completed chunks into a complete file",
     )
+}
+
+/// The longest record, or decompressed chunk, a reader takes from a file of `len_bytes`: 64
+/// times the file (a chunk of our logs decompresses to a few times its size; 1 MiB at most
+/// as written), at least 8 MiB and at most 64 MiB. A hostile length field beyond it is an
+/// error, not an allocation: what a reader holds stays within a small multiple of it.
+pub fn record_limit_bytes(len_bytes: u64) -> usize {
+    const MIN: u64 = 8 << 20;
+    const MAX: u64 = 64 << 20;
+    len_bytes.saturating_mul(64).clamp(MIN, MAX) as usize
 }
 
 /// The bytes of an MCAP file: refused when empty or when it lacks the MCAP magic.
@@ -105,7 +116,9 @@ impl Log {
             return Err(truncated(path));
         }
         let mut reader = SummaryReader::new_with_options(
-            SummaryReaderOptions::default().with_file_size(len_bytes),
+            SummaryReaderOptions::default()
+                .with_file_size(len_bytes)
+                .with_record_length_limit(record_limit_bytes(len_bytes)),
         );
         while let Some(event) = reader.next_event() {
             match event.map_err(|e| read_error(path, e))? {
@@ -187,7 +200,10 @@ impl Log {
         let file = self.reopen()?;
         Ok(Messages {
             path: self.path.clone(),
-            reader: MessageReader::new(BufReader::new(file)),
+            reader: MessageReader::new_with_options(
+                BufReader::new(file),
+                LinearReaderOptions::default().with_record_length_limit(record_limit_bytes(self.len_bytes)),
+            ),
         })
     }
 
@@ -199,7 +215,14 @@ impl Log {
         Ok(ByLogTime {
             log: self,
             file,
-            reader: IndexedReader::new(&self.summary).map_err(|e| read_error(&self.path, e))?,
+            reader: IndexedReader::new_with_options(
+                &self.summary,
+                IndexedReaderOptions {
+                    record_length_limit: Some(record_limit_bytes(self.len_bytes)),
+                    ..IndexedReaderOptions::default()
+                },
+            )
+            .map_err(|e| read_error(&self.path, e))?,
             buffer: Vec::new(),
             done: false,
         })

@@ -11,11 +11,11 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
-use std::io::{BufWriter, Cursor};
+use std::io::{BufWriter, Cursor, Read};
 use std::path::Path;
 
-use mcap::read::{ChunkFlattener, ChunkReader, LinearReader, Options};
-use mcap::records::Record;
+use mcap::read::{ChunkFlattener, LinearReader, Options};
+use mcap::records::{ChunkHeader, Record};
 use mcap::{Compression, WriteOptions};
 use msgs::channels::DEFAULT_NAMESPACE;
 use msgs::AnyMessage;
@@ -95,12 +95,31 @@ impl Layout {
     }
 }
 
-/// The records of a chunk, if it is intact.
-fn unpack(header: mcap::records::ChunkHeader, data: &[u8]) -> Option<Vec<Record<'_>>> {
-    ChunkReader::new(header, data)
-        .ok()?
-        .collect::<Result<_, _>>()
+/// The records of a chunk, decompressed, if it is intact: its bytes decompress to exactly its
+/// declared size, at most `limit`, with its CRC. Decompressed here rather than by mcap's
+/// `ChunkReader`, which takes a record length inside a chunk on trust and allocates it (a
+/// corrupted one aborted `recover` with an allocation of exabytes).
+fn unpack(header: &ChunkHeader, data: &[u8], limit: usize) -> Option<Vec<u8>> {
+    let size = usize::try_from(header.uncompressed_size)
         .ok()
+        .filter(|&n| n <= limit)?;
+    let bytes = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => {
+            // Read as it decompresses, never more than the declared size (+1 to see an
+            // overlong chunk): what is held is what the chunk really holds.
+            let mut out = Vec::new();
+            zstd::stream::read::Decoder::with_buffer(data)
+                .ok()?
+                .take(size as u64 + 1)
+                .read_to_end(&mut out)
+                .ok()?;
+            out
+        }
+        _ => return None,
+    };
+    let crc_ok = header.uncompressed_crc == 0 || crc32fast::hash(&bytes) == header.uncompressed_crc;
+    (bytes.len() == size && crc_ok).then_some(bytes)
 }
 
 /// Calls `f` on every record of the file in order, a chunk's records (when it is intact) in
@@ -111,14 +130,23 @@ fn each_record(
     f: &mut dyn FnMut(&Record) -> Result<(), BridgeError>,
 ) -> Result<(bool, u64), BridgeError> {
     let mut damaged = 0;
+    let limit = read::record_limit_bytes(bytes.len() as u64);
     let reader = LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
         .map_err(|e| read::read_error(path, e))?;
     for r in reader {
         match r {
-            Ok(Record::Chunk { header, data }) => match unpack(header, &data) {
-                Some(inner) => inner.iter().try_for_each(&mut *f)?,
-                None => damaged += 1,
-            },
+            Ok(Record::Chunk { header, data }) => {
+                let inner = unpack(&header, &data, limit).and_then(|inner| {
+                    LinearReader::sans_magic(&inner)
+                        .collect::<Result<Vec<_>, _>>()
+                        .ok()
+                        .map(|records| records.into_iter().map(Record::into_owned).collect::<Vec<_>>())
+                });
+                match inner {
+                    Some(records) => records.iter().try_for_each(&mut *f)?,
+                    None => damaged += 1,
+                }
+            }
             Ok(r) => f(&r)?,
             Err(_) => return Ok((true, damaged)),
         }

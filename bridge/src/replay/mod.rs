@@ -111,7 +111,7 @@ struct Outgoing {
 
 /// What replay publishes, checked in full before any DDS starts; the messages stay in the
 /// file and are read again (a chunk at a time) for each pass.
-struct Plan {
+pub(crate) struct Plan {
     log: read::Log,
     tracks: Vec<Track>,
     /// The track of each replayed recorded channel, by channel id.
@@ -259,7 +259,7 @@ fn clock_track() -> Track {
 /// message: one pass over the messages checks every replayed one (a second first finds the
 /// log's first time when no statistics record states it, and a last one counts the indexed
 /// messages when the log is out of log-time order).
-fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
+pub(crate) fn plan(path: &Path, args: &ReplayArgs) -> Result<Plan, BridgeError> {
     seconds("--rate", args.rate, RATE_RANGE.0, RATE_RANGE.1)?;
     seconds("--start", args.start, 0.0, MAX_SECONDS)?;
     seconds("--delay", args.delay, 0.0, MAX_SECONDS)?;
