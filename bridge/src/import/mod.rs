@@ -31,7 +31,7 @@
 //!   either side are still good data; only an input change across it is uncertain (it is
 //!   placed at the midpoint, as any other).
 
-pub(crate) mod mapping;
+mod mapping;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

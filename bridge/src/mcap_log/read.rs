@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use mcap::io::MessageReader;
 use mcap::sans_io::{
-    IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReaderOptions,
-    SummaryReadEvent, SummaryReader, SummaryReaderOptions,
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReaderOptions, SummaryReadEvent,
+    SummaryReader, SummaryReaderOptions,
 };
 use mcap::{McapError, Message, Summary, MAGIC};
 use msgs::cdr::from_cdr;
@@ -127,7 +127,22 @@ impl Log {
                     reader.notify_read(read);
                 }
                 SummaryReadEvent::SeekRequest(to) => {
-                    reader.notify_seeked(file.seek(to).map_err(io)?);
+                    // A damaged footer points anywhere: past the end is an error that says
+                    // so, not the seek's EINVAL.
+                    let target = match to {
+                        SeekFrom::Start(n) => Some(n),
+                        SeekFrom::End(d) => len_bytes.checked_add_signed(d),
+                        SeekFrom::Current(d) => {
+                            file.stream_position().map_err(io)?.checked_add_signed(d)
+                        }
+                    };
+                    let Some(target) = target.filter(|&t| t <= len_bytes) else {
+                        return Err(bad(
+                            path,
+                            "unreadable MCAP: its footer or summary points past the end of the file",
+                        ));
+                    };
+                    reader.notify_seeked(file.seek(SeekFrom::Start(target)).map_err(io)?);
                 }
             }
         }
@@ -202,7 +217,8 @@ impl Log {
             path: self.path.clone(),
             reader: MessageReader::new_with_options(
                 BufReader::new(file),
-                LinearReaderOptions::default().with_record_length_limit(record_limit_bytes(self.len_bytes)),
+                LinearReaderOptions::default()
+                    .with_record_length_limit(record_limit_bytes(self.len_bytes)),
             ),
         })
     }

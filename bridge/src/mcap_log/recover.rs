@@ -140,7 +140,12 @@ fn each_record(
                     LinearReader::sans_magic(&inner)
                         .collect::<Result<Vec<_>, _>>()
                         .ok()
-                        .map(|records| records.into_iter().map(Record::into_owned).collect::<Vec<_>>())
+                        .map(|records| {
+                            records
+                                .into_iter()
+                                .map(Record::into_owned)
+                                .collect::<Vec<_>>()
+                        })
                 });
                 match inner {
                     Some(records) => records.iter().try_for_each(&mut *f)?,
@@ -200,6 +205,12 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, BridgeError> {
         layout.take(r);
         Ok(())
     })?;
+    // A channel whose schema is nowhere (a damaged summary's copy, say) cannot be written:
+    // left out, its messages counted as orphans, rather than failing the whole recovery.
+    let schemas = &layout.schemas;
+    layout
+        .channels
+        .retain(|_, c| c.schema_id == 0 || schemas.contains_key(&c.schema_id));
     let mut rebuilt_channels = false;
     if layout
         .used

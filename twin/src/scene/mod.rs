@@ -396,6 +396,14 @@ pub const LOAD_RANGE_PA: (f64, f64) = (1.0, 100.0e3);
 /// stamps carry whole seconds in an i32 and the logs nanoseconds in an i64, far beyond it.
 pub const MAX_SIM_TIME_S: f64 = 1.0e8;
 
+/// The most beads a scene may hold, given as `beads.count` or made by its solid fraction.
+pub const MAX_BEADS: f64 = 5.0e6;
+
+/// The most cells a scene's neighbour grid may have ([`Scene::grid_cells_bound`]): the grid
+/// holds one list head per cell (4 bytes), allocated before the first step. Four times what
+/// [`MAX_BEADS`] beads fill at random close packing; the paper's cell needs about 10^4.
+pub const MAX_GRID_CELLS: f64 = 2.0e7;
+
 impl Scene {
     /// Parses a scene from TOML text (unknown keys are errors) and validates it. The
     /// former absolute solver thresholds (`contact.bounce_threshold_m_s`,
@@ -519,6 +527,19 @@ impl Scene {
         (self.beads.solid_fraction * cell_volume / self.bead_volume_m3()).round() as usize
     }
 
+    /// An upper bound on the neighbour grid's cells: the box the beads may fill (the cell up
+    /// to the lid's travel limit) in bead diameters cubed, the grid's cells being at least a
+    /// diameter wide.
+    pub fn grid_cells_bound(&self) -> f64 {
+        let c = &self.cell;
+        let height_m = match &self.effects.floating_lid {
+            Effect::On(lid) => lid.max_gap_m.max(c.gap_m),
+            Effect::Off => c.gap_m,
+        };
+        let d = self.beads.diameter_m;
+        (c.length_m / d) * (c.width_m / d) * (height_m / d)
+    }
+
     pub fn bead_volume_m3(&self) -> f64 {
         std::f64::consts::PI / 6.0 * self.beads.diameter_m.powi(3)
     }
@@ -565,7 +586,7 @@ impl Scene {
                 0.64,
             )?;
         } else {
-            range("beads.count", self.beads.count as f64, 1.0, 5.0e6)?;
+            range("beads.count", self.beads.count as f64, 1.0, MAX_BEADS)?;
         }
         range(
             "contact.restitution_bead",
@@ -773,7 +794,32 @@ impl Scene {
     }
 
     fn validate_inventory(&self) -> Result<(), TwinError> {
+        // Both bounds come before anything is allocated: a hostile scene (a 10 m cell of
+        // micron beads) would otherwise abort the engine's build on an allocation of
+        // terabytes.
+        let cells = self.grid_cells_bound();
+        if cells > MAX_GRID_CELLS {
+            return Err(field(
+                "beads.diameter_m",
+                self.beads.diameter_m,
+                format!(
+                    "makes the cell {} bead diameters cubed (cell.length_m x cell.width_m x height up to the lid's max_gap_m, over beads.diameter_m^3); at most {} (the neighbour grid's cells)",
+                    number(cells),
+                    number(MAX_GRID_CELLS)
+                ),
+            ));
+        }
         let n = self.bead_count();
+        if n as f64 > MAX_BEADS {
+            return Err(field(
+                "beads.solid_fraction",
+                self.beads.solid_fraction,
+                format!(
+                    "gives {n} beads in this cell; at most {}",
+                    number(MAX_BEADS)
+                ),
+            ));
+        }
         if n == 0 {
             return Err(field(
                 "beads.solid_fraction",
