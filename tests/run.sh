@@ -37,6 +37,12 @@ target_dir=$(cargo metadata -q --format-version 1 --no-deps | python3 -c 'import
 scratch=$(mktemp -d)
 .venv-mcap/bin/python tests/mcap/check_logs.py "$target_dir/debug/sheartwin" "$scratch"
 rm -rf "$scratch"
+# Faults: SIGKILL at seeded moments of `record` and `run`, each log recovered and read; a disk
+# that fills while logging (a tmpfs in a private mount namespace, `unshare -m`). `run` starts
+# DDS, so in a private network namespace with only loopback up.
+scratch=$(mktemp -d)
+unshare -n -- sh -c "ip link set lo up && .venv-mcap/bin/python tests/faults/faults.py '$target_dir/debug/sheartwin' '$scratch'"
+rm -rf "$scratch"
 # `sheartwin run` logging every channel and the setpoints rclpy sends it: DDS, so in its own
 # private network namespace with only loopback up, like the node tests.
 scratch=$(mktemp -d)

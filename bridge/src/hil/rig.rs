@@ -384,13 +384,22 @@ pub fn drive(
         // which stops the node once (NodeProcess).
         command.process_group(0);
         // The node ends with the controller, however the controller ends (SIGKILL too):
-        // SIGINT, so that it still finishes its MCAP log.
-        // SAFETY: the closure runs in the child between fork and exec and only makes one
-        // async-signal-safe system call (prctl).
+        // SIGINT, so that it still finishes its MCAP log. The kernel sends it when the thread
+        // that forked exits: this one, which runs the whole controller (block_on). A pipe the
+        // node watched would need the node to poll it; the death signal needs nothing of the
+        // node but its signal handling, which every stop already goes through.
+        let controller = rustix::process::getpid();
+        // SAFETY: the closure runs in the child between fork and exec and makes only
+        // async-signal-safe system calls (prctl, getppid), allocating nothing.
         unsafe {
-            command.pre_exec(|| {
+            command.pre_exec(move || {
                 rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::INT))
-                    .map_err(std::io::Error::from)
+                    .map_err(std::io::Error::from)?;
+                // A controller killed before the prctl: no signal will come, so no node.
+                if rustix::process::getppid() != Some(controller) {
+                    return Err(rustix::io::Errno::SRCH.into());
+                }
+                Ok(())
             });
         }
         let mut child = NodeProcess(

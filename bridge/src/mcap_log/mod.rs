@@ -172,6 +172,19 @@ impl RunInfo {
 
 /// `runs/<start, UTC>_<scene>.mcap`, e.g. `runs/20261214T220500Z_small.mcap`; a second run
 /// started in the same second gets `_2`, `_3`, ... rather than overwriting the first.
+/// A write error with the errors under it, so that a full disk says so ("I/O error from
+/// writing, or reading a compression stream: No space left on device (os error 28)").
+pub(crate) fn write_reason(e: &mcap::McapError) -> String {
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 pub fn default_path(info: &RunInfo) -> PathBuf {
     default_path_in(Path::new("runs"), info)
 }
@@ -387,7 +400,7 @@ impl<W: Write + Seek> McapLog<W> {
             .chunk_size(Some(CHUNK_SIZE_BYTES));
         let write_err = |e: mcap::McapError| BridgeError::McapWrite {
             path: path.to_path_buf(),
-            reason: e.to_string(),
+            reason: write_reason(&e),
         };
         let mut writer = options.create(out).map_err(write_err)?;
         let mut channels = Vec::with_capacity(CHANNELS.len());
@@ -421,7 +434,7 @@ impl<W: Write + Seek> McapLog<W> {
         })
     }
     fn write_err(&mut self, e: mcap::McapError) -> BridgeError {
-        let reason = self.failed.get_or_insert_with(|| e.to_string()).clone();
+        let reason = self.failed.get_or_insert_with(|| write_reason(&e)).clone();
         BridgeError::McapWrite {
             path: self.path.clone(),
             reason,

@@ -244,7 +244,7 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, BridgeError> {
     let file = File::create(out).map_err(|e| BridgeError::io(out, e))?;
     let write_err = |e: mcap::McapError| BridgeError::McapWrite {
         path: out.to_path_buf(),
-        reason: e.to_string(),
+        reason: super::write_reason(&e),
     };
     let mut writer = WriteOptions::new()
         .profile(profile)
