@@ -477,6 +477,78 @@ fn a_signal_stops_hil_and_its_node_and_leaves_nothing_behind() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The processes whose command line holds `needle`.
+fn processes_with(needle: &str) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .flatten()
+        .filter_map(|entry| {
+            let pid = entry.file_name().to_str()?.parse::<u32>().ok()?;
+            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+            String::from_utf8_lossy(&cmdline)
+                .contains(needle)
+                .then_some(pid)
+        })
+        .collect()
+}
+
+/// SIGKILL to `hil` while the twin runs (issue 16): hil cannot stop its node, so the node's
+/// death signal (SIGINT, set at its start) must: the node ends within 10 s of hil with its
+/// log finished (`export` reads it, no `recover` needed).
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn a_killed_hil_takes_its_node_down_with_a_finished_log() {
+    use std::time::{Duration, Instant};
+    common::require_private_netns();
+    let dir = scratch("sigkill");
+    let log = dir.join("run.mcap");
+    let mut hil = std::process::Command::new(env!("CARGO_BIN_EXE_sheartwin"))
+        .args([
+            "hil",
+            "--trace",
+            "bridge/tests/data/traceA_excerpt.mcap",
+            "--scene",
+            "scenes/small.toml",
+            "--condition-s",
+            "1",
+            "--mcap",
+            s(&log),
+        ])
+        .current_dir(root())
+        .envs([
+            ("ROS_DOMAIN_ID", "64"),
+            ("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while !log.exists() {
+        assert!(hil.try_wait().unwrap().is_none(), "hil ended early");
+        assert!(start.elapsed() < Duration::from_secs(60), "no node log");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    // hil's command line names the log too.
+    let mut node = processes_with(s(&log));
+    node.retain(|&pid| pid != hil.id());
+    assert_eq!(node.len(), 1, "one node with the log: {node:?}");
+    hil.kill().unwrap();
+    hil.wait().unwrap();
+    let killed = Instant::now();
+    while !processes_with(s(&log)).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "the node {node:?} outlived hil by 10 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let o = sheartwin(&["export", s(&log), "--csv", s(&dir.join("csv"))], 64);
+    assert!(o.status.success(), "the node's log: {}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `--compare-log` with a log that does not match the trace, or a tolerance that leaves
 /// nothing to judge, is bad input (exit 2, saying what does not match), not a FAIL (issue 17
 /// item 7). No DDS: a judged log is read, not run.

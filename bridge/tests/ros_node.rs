@@ -573,6 +573,47 @@ fn survives_late_joiners_early_leavers_and_stops_cleanly_on_ctrl_c() {
     );
 }
 
+/// The node killed (SIGKILL: no goodbye to DDS) and started again on the same domain while
+/// one rclpy subscriber stays up (issue 16): the subscriber gets the new node's data without
+/// a restart of its own, on `/clock` and on a DAQ channel.
+#[test]
+#[ignore = "DDS: run by tests/run.sh inside unshare -n"]
+fn a_restarted_node_reaches_a_subscriber_that_stayed_up() {
+    let env = Env::new(66);
+    let surrogate = ["--tier", "surrogate"];
+    let first = env.node(&surrogate);
+    let (probe, out) = env.probe("stays", &["record", "--wall-timeout", "10"]);
+    std::thread::sleep(Duration::from_secs(3));
+    first.signal("-KILL");
+    drop(first);
+    let mut second = env.node(&surrogate);
+    let doc = env.finish_probe(probe, &out, Duration::from_secs(60));
+    assert!(
+        second.child.try_wait().unwrap().is_none(),
+        "the second node died:\n{}",
+        second.stderr_text()
+    );
+    second.signal("-INT");
+    second.wait_timeout(Duration::from_secs(20));
+    // The second node's sim time starts again from zero: where it falls is the restart.
+    let after_restart = |topic: &str| {
+        let stamps: Vec<i64> = messages(&doc, topic).iter().map(stamp_ns).collect();
+        let restart = stamps.windows(2).position(|w| w[1] < w[0]);
+        let restart = restart
+            .unwrap_or_else(|| panic!("{topic}: no restart seen in {} messages", stamps.len()));
+        (restart + 1, stamps.len() - restart - 1)
+    };
+    for topic in ["/clock", &format!("{NS}/lid/load_cell")] {
+        let (before, after) = after_restart(topic);
+        // 1000 samples a second, paced to wall time: at least a tenth of a second of the
+        // first node (the probe joins it late) and half a second of the second.
+        assert!(
+            before > 100 && after > 500,
+            "{topic}: {before} messages from the first node, {after} from the second"
+        );
+    }
+}
+
 /// `export` of a finished log: its `/clock` rows and its `/rosout` text.
 fn export_log(log: &Path) -> (usize, String) {
     let dir = log.with_extension("csv");

@@ -393,8 +393,10 @@ pub fn drive(
         // async-signal-safe system calls (prctl, getppid), allocating nothing.
         unsafe {
             command.pre_exec(move || {
-                rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::INT))
-                    .map_err(std::io::Error::from)?;
+                rustix::process::set_parent_process_death_signal(Some(
+                    rustix::process::Signal::INT,
+                ))
+                .map_err(std::io::Error::from)?;
                 // A controller killed before the prctl: no signal will come, so no node.
                 if rustix::process::getppid() != Some(controller) {
                     return Err(rustix::io::Errno::SRCH.into());
