@@ -56,6 +56,10 @@ scratch=$(mktemp -d)
 unshare -n -- sh -c "ip link set lo up && ROS_DOMAIN_ID=92 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST node tests/foxglove/check_live.mjs '$target_dir/debug/sheartwin' '$scratch'"
 rm -rf "$scratch"
 
+# Loopback scope: two network namespaces of its own joined by a veth pair; the node's DDS and
+# Foxglove WebSocket are out of reach of the other one by default, within reach when widened.
+bash tests/scope/veth.sh "$target_dir/debug/sheartwin"
+
 # The tour: every command of the README's and the book's shell blocks not marked long-running
 # runs against the binary in a scratch directory and must exit as the page says. DDS, so in a
 # private network namespace; after the venvs, which its rclpy and pandas commands use.
