@@ -579,7 +579,7 @@ fn survives_late_joiners_early_leavers_and_stops_cleanly_on_ctrl_c() {
 #[test]
 #[ignore = "DDS: run by tests/run.sh inside unshare -n"]
 fn a_restarted_node_reaches_a_subscriber_that_stayed_up() {
-    let env = Env::new(66);
+    let env = Env::new(72);
     let surrogate = ["--tier", "surrogate"];
     let first = env.node(&surrogate);
     let (probe, out) = env.probe("stays", &["record", "--wall-timeout", "10"]);
