@@ -31,6 +31,8 @@ pub struct RecordArgs {
     /// Also write the twin's samples as JSON (what the log must hold, for tests).
     #[arg(long, value_name = "FILE")]
     pub samples_json: Option<PathBuf>,
+    #[command(flatten)]
+    pub split: mcap_log::SplitArgs,
 }
 
 /// What a record wrote.
@@ -51,6 +53,7 @@ pub fn run(
 ) -> Result<Recorded, BridgeError> {
     let stop = crate::stop::install()?;
     crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
+    args.split.check()?;
     let outputs = crate::outputs::given(&[
         ("--mcap", Some(args.mcap.as_path())),
         ("--samples-json", args.samples_json.as_deref()),
@@ -66,7 +69,8 @@ pub fn run(
         args.reproducible,
     )?
     .with_engine(engine.as_ref())
-    .with_tier(&choice);
+    .with_tier(&choice)
+    .with_split(args.split);
     let start_s = engine.time_s();
     let recorded = record(
         engine.as_mut(),

@@ -107,6 +107,12 @@ pub fn long_run_log() -> &'static (PathBuf, u64) {
 /// file's five with noise in the low digits of every number, so the log compresses about as a
 /// real one does (repeated samples would shrink to nothing).
 pub fn write_long_run_log(path: &Path, samples: usize) -> u64 {
+    write_run_log(path, samples, crate::mcap_log::SplitArgs::default());
+    std::fs::metadata(path).unwrap().len()
+}
+
+/// As [`write_long_run_log`], split as `split` says (then `path` names the numbered files).
+pub fn write_run_log(path: &Path, samples: usize, split: crate::mcap_log::SplitArgs) {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let scene =
         crate::scene_file::load_scene(Some(&Path::new(root).join("scenes/small.toml")), &[])
@@ -116,7 +122,9 @@ pub fn write_long_run_log(path: &Path, samples: usize) -> u64 {
             .unwrap(),
     )
     .unwrap();
-    let info = RunInfo::new(&scene, "fast", msgs::channels::DEFAULT_NAMESPACE, true).unwrap();
+    let info = RunInfo::new(&scene, "fast", msgs::channels::DEFAULT_NAMESPACE, true)
+        .unwrap()
+        .with_split(split);
     let mut log = McapLog::create(path, &info).unwrap();
     let geometry = WireGeometry::from_scene(&scene);
     let mut state = 0x2545_f491_4f6c_dd1d_u64;
@@ -128,7 +136,6 @@ pub fn write_long_run_log(path: &Path, samples: usize) -> u64 {
         log.write_daq(&daq_messages(&sample, &geometry), 0).unwrap();
     }
     log.finish().unwrap();
-    std::fs::metadata(path).unwrap().len()
 }
 
 /// Every number of `value` times 1 + a few parts in a million (xorshift noise).

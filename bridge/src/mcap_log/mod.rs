@@ -81,6 +81,54 @@ pub struct RunInfo {
     /// Reproducible mode: version, start time and host pinned and `publish_time` = `log_time`,
     /// so that the same run gives the same bytes (golden files).
     pub reproducible: bool,
+    /// Split into numbered files ([`SplitArgs`]); off by default.
+    pub split: SplitArgs,
+}
+
+/// `--max-log-duration` / `--max-log-size`: a long log split into numbered files, each a
+/// complete log (header, schemas, channels, metadata, summary), as rosbag2 splits a bag: the
+/// log `runs/x.mcap` becomes `runs/x_0.mcap`, `runs/x_1.mcap`, ...
+#[derive(clap::Args, Debug, Clone, Copy, Default, PartialEq)]
+pub struct SplitArgs {
+    /// Start the next numbered log file (NAME_0.mcap, NAME_1.mcap, ...) when the current one
+    /// spans SECONDS of log time (sim time), at a DAQ sample.
+    #[arg(long, value_name = "SECONDS")]
+    pub max_log_duration: Option<f64>,
+    /// Start the next numbered log file at the first DAQ sample after the current one holds
+    /// BYTES on disk (it ends with the chunk then open: up to 1 MiB more, before compression).
+    #[arg(long, value_name = "BYTES")]
+    pub max_log_size: Option<u64>,
+}
+
+impl SplitArgs {
+    fn is_on(&self) -> bool {
+        self.max_log_duration.is_some() || self.max_log_size.is_some()
+    }
+
+    /// Refuses a duration that is not a positive number of seconds and a size of 0.
+    pub fn check(&self) -> Result<(), BridgeError> {
+        if let Some(d) = self.max_log_duration {
+            crate::scene_file::check_sim_time("--max-log-duration", d)?;
+        }
+        if self.max_log_size == Some(0) {
+            return Err(BridgeError::Usage(
+                "--max-log-size 0: must be at least one byte".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// File `index` of a split log at `path`: `runs/x.mcap` gives `runs/x_3.mcap`.
+    pub fn numbered(path: &Path, index: u32) -> PathBuf {
+        let stem = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        let name = match path.extension() {
+            Some(ext) => format!("{stem}_{index}.{}", ext.to_string_lossy()),
+            None => format!("{stem}_{index}"),
+        };
+        path.with_file_name(name)
+    }
 }
 
 impl RunInfo {
@@ -110,7 +158,14 @@ impl RunInfo {
             engine: None,
             tier: Vec::new(),
             reproducible,
+            split: SplitArgs::default(),
         })
+    }
+
+    /// The log is split into numbered files as `split` says.
+    pub fn with_split(mut self, split: SplitArgs) -> RunInfo {
+        self.split = split;
+        self
     }
 
     /// The run is `engine`'s: its tier and settings go into the record too.
@@ -335,18 +390,47 @@ pub struct McapLog<W: Write + Seek = BufWriter<File>> {
     latest_ns: u64,
     /// The first write error: every later call returns it, so none goes unnoticed.
     failed: Option<String>,
+    /// Splitting into numbered files, when asked.
+    split: Option<Splitter<W>>,
+}
+
+/// What a split log needs to start its next file.
+struct Splitter<W> {
+    args: SplitArgs,
+    /// The log's path as given; its files are [`SplitArgs::numbered`].
+    base: PathBuf,
+    index: u32,
+    open: fn(&Path) -> std::io::Result<W>,
+    namespace: String,
+    records: Vec<(String, BTreeMap<String, String>)>,
+    /// The first DAQ sample's log time in the current file.
+    file_start_ns: Option<u64>,
+    /// Messages of the files already finished.
+    finished_messages: u64,
 }
 
 impl McapLog {
     /// Creates `path` (and its parent folders) and writes header, schemas, channels and the
     /// metadata records, so even a run killed at once leaves them readable.
     pub fn create(path: &Path, info: &RunInfo) -> Result<McapLog, BridgeError> {
-        McapLog::create_with(
-            path,
-            &info.namespace,
-            vec![(RUN_METADATA, info.metadata())],
-            info.reproducible,
-        )
+        let records = vec![(RUN_METADATA, info.metadata())];
+        if !info.split.is_on() {
+            return McapLog::create_with(path, &info.namespace, records, info.reproducible);
+        }
+        info.split.check()?;
+        let first = SplitArgs::numbered(path, 0);
+        let mut log = McapLog::create_with(&first, &info.namespace, records, info.reproducible)?;
+        log.split = Some(Splitter {
+            args: info.split,
+            base: path.to_path_buf(),
+            index: 0,
+            open: |p| Ok(BufWriter::new(File::create(p)?)),
+            namespace: info.namespace.clone(),
+            records: vec![(RUN_METADATA.to_string(), info.metadata())],
+            file_start_ns: None,
+            finished_messages: 0,
+        });
+        Ok(log)
     }
 
     /// A run log into a buffer in memory (named `name` in errors), as [`McapLog::create`]
@@ -431,6 +515,7 @@ impl<W: Write + Seek> McapLog<W> {
             reproducible,
             latest_ns: 0,
             failed: None,
+            split: None,
         })
     }
     fn write_err(&mut self, e: mcap::McapError) -> BridgeError {
@@ -508,10 +593,17 @@ impl<W: Write + Seek> McapLog<W> {
         self.write(id, self.latest_ns, publish_time_ns, message)
     }
 
-    /// Every DAQ-rate channel of one sample, at the sample's sim time, in table order.
+    /// Every DAQ-rate channel of one sample, at the sample's sim time, in table order (a
+    /// split log starts its next file first when the current one is full).
     pub fn write_daq(&mut self, m: &DaqMessages, publish_time_ns: u64) -> Result<(), BridgeError> {
         let t = u64::try_from(m.stamp.as_ns()).unwrap_or(0);
         self.latest_ns = self.latest_ns.max(t);
+        if self.split_due(t)? {
+            self.next_file()?;
+        }
+        if let Some(s) = &mut self.split {
+            s.file_start_ns.get_or_insert(t);
+        }
         for (id, message) in &m.messages {
             self.write(*id, t, publish_time_ns, message)?;
         }
@@ -556,13 +648,70 @@ impl<W: Write + Seek> McapLog<W> {
     }
 
     /// Writes the last chunk, the summary and the footer and flushes; returns the message
-    /// count.
+    /// count (of every file, for a split log).
     pub fn finish(&mut self) -> Result<u64, BridgeError> {
         self.check()?;
+        let earlier = self.split.as_ref().map_or(0, |s| s.finished_messages);
         match self.writer.finish() {
-            Ok(summary) => Ok(summary.stats.map_or(0, |s| s.message_count)),
+            Ok(summary) => Ok(earlier + summary.stats.map_or(0, |s| s.message_count)),
             Err(e) => Err(self.write_err(e)),
         }
+    }
+
+    /// Whether a split log's current file is full before a sample at `t_ns`.
+    fn split_due(&self, t_ns: u64) -> Result<bool, BridgeError> {
+        let Some(s) = &self.split else {
+            return Ok(false);
+        };
+        let long = match (s.args.max_log_duration, s.file_start_ns) {
+            (Some(d), Some(start)) => t_ns.saturating_sub(start) as f64 >= d * 1e9 - 0.5,
+            _ => false,
+        };
+        let big = match s.args.max_log_size {
+            Some(max) if s.file_start_ns.is_some() => {
+                let len = std::fs::metadata(&self.path)
+                    .map_err(|e| BridgeError::io(&self.path, e))?
+                    .len();
+                len >= max
+            }
+            _ => false,
+        };
+        Ok(long || big)
+    }
+
+    /// Finishes the current file of a split log and starts the next, a complete log again
+    /// (header, schemas, channels, metadata), the channels' sequence numbers going on.
+    fn next_file(&mut self) -> Result<(), BridgeError> {
+        self.check()?;
+        if self.split.is_none() {
+            return Ok(());
+        }
+        let finished = match self.writer.finish() {
+            Ok(summary) => summary.stats.map_or(0, |st| st.message_count),
+            Err(e) => return Err(self.write_err(e)),
+        };
+        let s = self.split.as_mut().expect("a split log");
+        s.finished_messages += finished;
+        s.index += 1;
+        s.file_start_ns = None;
+        let path = SplitArgs::numbered(&s.base, s.index);
+        let out = (s.open)(&path).map_err(|e| BridgeError::io(&path, e))?;
+        let records = s
+            .records
+            .iter()
+            .map(|(name, m)| (name.as_str(), m.clone()))
+            .collect();
+        let next = McapLog::new(out, &path, &s.namespace, records, self.reproducible)?;
+        // The same table in the same order: the same channel ids.
+        debug_assert!(next
+            .channels
+            .iter()
+            .zip(&self.channels)
+            .all(|(a, b)| a.1 == b.1));
+        self.writer = next.writer;
+        self.path = path;
+        self.chunk_opened = None;
+        Ok(())
     }
 
     /// The finished log's writer (`finish` first), e.g. the bytes of an in-memory log.

@@ -494,3 +494,81 @@ fn a_particle_run_ends_with_the_solvers_convergence_as_a_metadata_record() {
     // The run's own record is still there, ahead of it.
     assert!(log.metadata(RUN_METADATA).unwrap().is_some());
 }
+
+/// `--max-log-duration` / `--max-log-size` (issue 16): numbered files, each a complete log
+/// with the run's record, together every message of the unsplit log once, in order.
+#[test]
+fn a_split_log_is_numbered_complete_files_holding_every_message_once() {
+    use crate::test_support::write_run_log;
+    let dir = scratch("split");
+    let whole = dir.join("whole.mcap");
+    write_run_log(&whole, 2500, SplitArgs::default());
+    let whole_count = read::Log::open(&whole)
+        .unwrap()
+        .summary
+        .stats
+        .unwrap()
+        .message_count;
+    // Each file's /clock log times, and its message count.
+    let files = |base: &Path| {
+        let mut out = Vec::new();
+        for k in 0.. {
+            let path = SplitArgs::numbered(base, k);
+            if !path.exists() {
+                break;
+            }
+            let mut log = read::Log::open(&path).unwrap();
+            assert!(log.metadata(RUN_METADATA).unwrap().is_some(), "{path:?}");
+            let clocks: Vec<u64> = log
+                .messages()
+                .unwrap()
+                .map(Result::unwrap)
+                .filter(|m| m.channel.topic == "/clock")
+                .map(|m| m.log_time)
+                .collect();
+            let count = log.summary.stats.unwrap().message_count;
+            out.push((clocks, count, std::fs::metadata(&path).unwrap().len()));
+        }
+        assert!(!base.exists(), "the unnumbered file of a split log");
+        out
+    };
+    // 2500 samples at 1 kHz, a file per second of log time: 1000, 1000 and 500 samples.
+    let base = dir.join("by_duration.mcap");
+    write_run_log(
+        &base,
+        2500,
+        SplitArgs {
+            max_log_duration: Some(1.0),
+            max_log_size: None,
+        },
+    );
+    let by_duration = files(&base);
+    let lengths: Vec<usize> = by_duration.iter().map(|f| f.0.len()).collect();
+    assert_eq!(lengths, [1000, 1000, 500]);
+    let clocks: Vec<u64> = by_duration.iter().flat_map(|f| f.0.clone()).collect();
+    assert_eq!(
+        clocks,
+        (1..=2500).map(|k| k * 1_000_000).collect::<Vec<u64>>()
+    );
+    assert_eq!(by_duration.iter().map(|f| f.1).sum::<u64>(), whole_count);
+    // By size: each file but the last at least the size, all of them every message.
+    let base = dir.join("by_size.mcap");
+    let max = 100_000;
+    write_run_log(
+        &base,
+        2500,
+        SplitArgs {
+            max_log_duration: None,
+            max_log_size: Some(max),
+        },
+    );
+    let by_size = files(&base);
+    assert!(by_size.len() >= 2, "{} files", by_size.len());
+    assert!(by_size[..by_size.len() - 1].iter().all(|f| f.2 >= max));
+    let clocks: Vec<u64> = by_size.iter().flat_map(|f| f.0.clone()).collect();
+    assert_eq!(
+        clocks,
+        (1..=2500).map(|k| k * 1_000_000).collect::<Vec<u64>>()
+    );
+    assert_eq!(by_size.iter().map(|f| f.1).sum::<u64>(), whole_count);
+}

@@ -72,6 +72,8 @@ pub struct RunArgs {
     /// Do not log the run to MCAP.
     #[arg(long)]
     pub no_log: bool,
+    #[command(flatten)]
+    pub split: crate::mcap_log::SplitArgs,
     /// Also serve every channel to the Foxglove app over its WebSocket protocol, at ADDR
     /// (`--foxglove`: 127.0.0.1:8765, loopback; `--foxglove=HOST:PORT` elsewhere).
     #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
@@ -95,6 +97,7 @@ impl RunArgs {
             handoff_log: None,
             mcap: None,
             no_log: false,
+            split: Default::default(),
             foxglove: None,
         }
     }
@@ -133,6 +136,7 @@ pub fn run(args: RunArgs, view: RunView) -> Result<RunEnd, BridgeError> {
         crate::scene_file::check_sim_time("--duration", d)?;
     }
     ros::check_namespace(&args.namespace)?;
+    args.split.check()?;
     let (domain, networks) = ros::environment()?;
     let node_name = NodeName::new(&args.namespace, NODE_NAME)
         .map_err(|e| BridgeError::Usage(format!("--namespace {}: {e:?}", args.namespace)))?;
@@ -151,7 +155,8 @@ pub fn run(args: RunArgs, view: RunView) -> Result<RunEnd, BridgeError> {
     } else {
         let info = RunInfo::new(&scene, args.pace.name(), &args.namespace, false)?
             .with_engine(engine.as_ref())
-            .with_tier(&choice);
+            .with_tier(&choice)
+            .with_split(args.split);
         let path = match &args.mcap {
             Some(p) => p.clone(),
             None => {
