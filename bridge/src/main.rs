@@ -71,11 +71,16 @@ fn main() {
             let recorded = record::run(&args, &mut |p| bar.set(p));
             bar.finish();
             recorded.map(|r| {
+                let log = if args.split.is_on() {
+                    let first = mcap_log::SplitArgs::numbered(&args.mcap, 0);
+                    format!("{} numbered files from {}", r.files, first.display())
+                } else {
+                    args.mcap.display().to_string()
+                };
                 eprintln!(
-                    "sheartwin: {} samples, {} messages in {}",
+                    "sheartwin: {} samples, {} messages in {log}",
                     r.samples.len(),
-                    r.messages,
-                    args.mcap.display()
+                    r.messages
                 )
             })
         }

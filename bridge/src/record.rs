@@ -40,6 +40,8 @@ pub struct RecordArgs {
 pub struct Recorded {
     pub samples: Vec<DaqSample>,
     pub messages: u64,
+    /// The log's files: 1, or the numbered files of a split log.
+    pub files: u32,
     /// The signal that ended the run before `--sim-time` (the log is complete all the same).
     pub interrupted: Option<Signal>,
 }
@@ -141,6 +143,7 @@ pub fn record(
     Ok(Recorded {
         samples,
         messages,
+        files: log.files(),
         interrupted,
     })
 }

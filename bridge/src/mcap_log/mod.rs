@@ -101,7 +101,7 @@ pub struct SplitArgs {
 }
 
 impl SplitArgs {
-    fn is_on(&self) -> bool {
+    pub fn is_on(&self) -> bool {
         self.max_log_duration.is_some() || self.max_log_size.is_some()
     }
 
@@ -656,6 +656,11 @@ impl<W: Write + Seek> McapLog<W> {
             Ok(summary) => Ok(earlier + summary.stats.map_or(0, |s| s.message_count)),
             Err(e) => Err(self.write_err(e)),
         }
+    }
+
+    /// The files written: 1, or for a split log its numbered files so far.
+    pub fn files(&self) -> u32 {
+        self.split.as_ref().map_or(1, |s| s.index + 1)
     }
 
     /// Whether a split log's current file is full before a sample at `t_ns`.
