@@ -4,18 +4,19 @@
 //! --compare-log` and `recover`, and raw bytes on the setpoint topics' CDR decoder.
 //!
 //! Each property: no panic (proptest reports one as a failing case and shrinks it), resident
-//! memory at its peak within a stated bound ([`bound_bytes`]), and an
-//! error that names what was wrong (the file, the field, the key). The number of cases is
-//! each test's default (the whole module takes a few seconds), times `SHEARTWIN_FUZZ_SCALE`
-//! for a longer run by hand (`SHEARTWIN_FUZZ_SCALE=100 cargo test -p sheartwin --lib
-//! hostile_input`). Failing cases proptest finds are kept in
-//! `bridge/proptest-regressions/hostile_input.txt` and tried first on every run; the hand-made
-//! hostile files are under `bridge/tests/data/hostile/` (its README says what each is).
+//! memory at its peak within a stated bound ([`bound_bytes`]), and an error that names what
+//! was wrong (the file, the field). Each test runs its stated number of cases from a fixed
+//! seed (the whole module takes a few seconds); `SHEARTWIN_FUZZ_SCALE=N` runs N times as
+//! many from a random seed, for a longer run by hand (`SHEARTWIN_FUZZ_SCALE=30 cargo test -p
+//! sheartwin --lib hostile_input`). Failing cases proptest finds are kept in
+//! `bridge/proptest-regressions/hostile_input.txt` and tried first on every run; the
+//! hand-made hostile files are under `bridge/tests/data/hostile/` (its README says what each
+//! is).
 
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, FileFailurePersistence};
+use proptest::test_runner::{Config, FileFailurePersistence, RngSeed};
 
 use crate::BridgeError;
 
@@ -24,15 +25,19 @@ fn repo() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
-/// `cases` for CI, times `SHEARTWIN_FUZZ_SCALE` when set.
+/// `cases` for CI from a fixed seed (the same cases every run, so CI does not turn red on a
+/// change that did not cause it); times `SHEARTWIN_FUZZ_SCALE`, from a random seed, when set
+/// (a longer run by hand explores new cases).
 fn config(cases: u32) -> Config {
     let scale = std::env::var("SHEARTWIN_FUZZ_SCALE")
         .ok()
-        .and_then(|s| s.parse::<u32>().ok())
-        .unwrap_or(1)
-        .max(1);
+        .and_then(|s| s.parse::<u32>().ok());
     Config {
-        cases: cases.saturating_mul(scale),
+        cases: cases.saturating_mul(scale.unwrap_or(1).max(1)),
+        rng_seed: match scale {
+            None => RngSeed::Fixed(16),
+            Some(_) => RngSeed::Random,
+        },
         failure_persistence: Some(Box::new(FileFailurePersistence::SourceParallel(
             "proptest-regressions",
         ))),
