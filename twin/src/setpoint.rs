@@ -79,6 +79,11 @@ pub enum Refusal {
     },
     /// A stamp before sim time 0.
     StampedBeforeStart,
+    /// The queue already holds its bound ([`MAX_PENDING`]) of setpoints waiting for their
+    /// stamps.
+    QueueFull {
+        limit: usize,
+    },
 }
 
 /// The range an engine narrows a setpoint to, and what that range is (the refusal names it).
@@ -126,6 +131,10 @@ impl fmt::Display for RefusalText<'_> {
                 write!(f, "{name} setpoint {value} {unit} refused: {reason}")
             }
             Refusal::StampedBeforeStart => write!(f, "{name} setpoint stamped before sim time 0"),
+            Refusal::QueueFull { limit } => write!(
+                f,
+                "{name} setpoint {value} {unit} refused: {limit} setpoints already wait for their stamps, the queue's bound"
+            ),
         }
     }
 }
@@ -200,6 +209,11 @@ impl Setpoint {
     }
 }
 
+/// The most setpoints a [`SetpointQueue`] holds waiting for their periods (about 10 MB): one
+/// more is refused with [`Refusal::QueueFull`], never dropped, so a flood of far-ahead stamps
+/// cannot grow the node without bound. `hil` streams a trace a few periods ahead of sim time.
+pub const MAX_PENDING: usize = 100_000;
+
 /// Accepted setpoints waiting for their period, in order of due period then arrival.
 /// Insert and removal are O(log n), so a trace with a setpoint per sample queues cheaply.
 #[derive(Debug, Default, Clone)]
@@ -216,12 +230,21 @@ impl SetpointQueue {
     }
 
     /// Checks `setpoint` now, against the common range and `engine`'s own ([`Engine::check`]):
-    /// a setpoint stamped far ahead is refused at once, not when it falls due. Then queues it
+    /// a setpoint stamped far ahead is refused at once, not when it falls due; so is one beyond
+    /// [`MAX_PENDING`]. Then queues it
     /// for the first of `engine`'s periods at or after its stamp (the next one if the stamp is
     /// past). Returns the sim time at which it takes effect.
     pub fn submit(&mut self, setpoint: Setpoint, engine: &dyn Engine) -> Result<f64, TwinError> {
         setpoint.check()?;
         engine.check(setpoint.kind, setpoint.value)?;
+        if self.pending.len() >= MAX_PENDING {
+            let limit = MAX_PENDING;
+            return Err(refused(
+                setpoint.kind,
+                setpoint.value,
+                Refusal::QueueFull { limit },
+            ));
+        }
         let period_s = engine.period_s();
         let due = setpoint.due_period(period_s).max(engine.periods());
         self.push(due, setpoint);

@@ -182,3 +182,38 @@ fn identity_metadata_and_cost_describe_the_run() {
     );
     assert!(engine.warnings().is_empty());
 }
+
+/// A flood of setpoints stamped far ahead (issue 16): the queue takes its bound and refuses the
+/// next one with a reason naming the bound, rather than growing without end or dropping it.
+#[test]
+fn a_full_setpoint_queue_refuses_the_next_setpoint_naming_its_bound() {
+    let s = scene("small.toml", &[]);
+    let engine = engine::build(&s, &Tier::Reference, None).unwrap();
+    let mut queue = SetpointQueue::default();
+    let ahead = |k: usize| Setpoint {
+        kind: SetpointKind::Speed,
+        value: 1.0,
+        stamp_ns: 1_000_000_000 + k as i64,
+    };
+    for k in 0..twin::setpoint::MAX_PENDING {
+        queue.submit(ahead(k), engine.as_ref()).unwrap();
+    }
+    let e = queue
+        .submit(ahead(twin::setpoint::MAX_PENDING), engine.as_ref())
+        .unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            TwinError::Setpoint {
+                refusal: twin::setpoint::Refusal::QueueFull { limit: 100_000 },
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string().contains("100000 setpoints already wait"),
+        "{e}"
+    );
+    assert_eq!(queue.len(), twin::setpoint::MAX_PENDING);
+}
