@@ -37,6 +37,12 @@ target_dir=$(cargo metadata -q --format-version 1 --no-deps | python3 -c 'import
 scratch=$(mktemp -d)
 .venv-mcap/bin/python tests/mcap/check_logs.py "$target_dir/debug/sheartwin" "$scratch"
 rm -rf "$scratch"
+# Faults: SIGKILL at seeded moments of `record` and `run`, each log recovered and read; a disk
+# that fills while logging (a tmpfs in a private mount namespace, `unshare -m`). `run` starts
+# DDS, so in a private network namespace with only loopback up.
+scratch=$(mktemp -d)
+unshare -n -- sh -c "ip link set lo up && .venv-mcap/bin/python tests/faults/faults.py '$target_dir/debug/sheartwin' '$scratch'"
+rm -rf "$scratch"
 # `sheartwin run` logging every channel and the setpoints rclpy sends it: DDS, so in its own
 # private network namespace with only loopback up, like the node tests.
 scratch=$(mktemp -d)
@@ -49,6 +55,10 @@ rm -rf "$scratch"
 scratch=$(mktemp -d)
 unshare -n -- sh -c "ip link set lo up && ROS_DOMAIN_ID=92 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST node tests/foxglove/check_live.mjs '$target_dir/debug/sheartwin' '$scratch'"
 rm -rf "$scratch"
+
+# Loopback scope: two network namespaces of its own joined by a veth pair; the node's DDS and
+# Foxglove WebSocket are out of reach of the other one by default, within reach when widened.
+bash tests/scope/veth.sh "$target_dir/debug/sheartwin"
 
 # The tour: every command of the README's and the book's shell blocks not marked long-running
 # runs against the binary in a scratch directory and must exit as the page says. DDS, so in a

@@ -31,6 +31,8 @@ pub struct RecordArgs {
     /// Also write the twin's samples as JSON (what the log must hold, for tests).
     #[arg(long, value_name = "FILE")]
     pub samples_json: Option<PathBuf>,
+    #[command(flatten)]
+    pub split: mcap_log::SplitArgs,
 }
 
 /// What a record wrote.
@@ -38,6 +40,8 @@ pub struct RecordArgs {
 pub struct Recorded {
     pub samples: Vec<DaqSample>,
     pub messages: u64,
+    /// The log's files: 1, or the numbered files of a split log.
+    pub files: u32,
     /// The signal that ended the run before `--sim-time` (the log is complete all the same).
     pub interrupted: Option<Signal>,
 }
@@ -51,6 +55,7 @@ pub fn run(
 ) -> Result<Recorded, BridgeError> {
     let stop = crate::stop::install()?;
     crate::scene_file::check_sim_time("--sim-time", args.sim_time)?;
+    args.split.check()?;
     let outputs = crate::outputs::given(&[
         ("--mcap", Some(args.mcap.as_path())),
         ("--samples-json", args.samples_json.as_deref()),
@@ -66,7 +71,8 @@ pub fn run(
         args.reproducible,
     )?
     .with_engine(engine.as_ref())
-    .with_tier(&choice);
+    .with_tier(&choice)
+    .with_split(args.split);
     let start_s = engine.time_s();
     let recorded = record(
         engine.as_mut(),
@@ -137,6 +143,7 @@ pub fn record(
     Ok(Recorded {
         samples,
         messages,
+        files: log.files(),
         interrupted,
     })
 }
