@@ -425,13 +425,9 @@ fn a_comparison_study_fits_stresses_against_the_shear_rate() {
             f["slope_sem"].as_f64().unwrap_or(f64::NAN),
         )
     };
-    // Under load control the normal stress is the setpoint at any shear rate.
-    assert!(
-        fit("continuum", "load control", "normal_stress_pa.top")
-            .0
-            .abs()
-            < 1e-6
-    );
+    // Under load control the bed dilates as the speed rises (the continuum's film).
+    let (dilation, _) = fit("continuum", "load control, P = 5 kPa", "film_thickness_m");
+    assert!(dilation > 0.0 && dilation < 1.0, "{dilation}");
     // Rigid grains in a fixed gap without gravity: everything goes as U^2.
     let (slope, _) = fit("continuum", "fixed gap", "normal_stress_pa.top");
     assert!((slope - 2.0).abs() < 1e-3, "{slope}");

@@ -74,9 +74,11 @@ pub struct Row {
 #[derive(Debug, Clone, Serialize)]
 pub struct Fit {
     pub source: String,
-    /// `load control` (every load), `load control, P = 5 kPa`, or `fixed gap`.
+    /// `load control, P = 5 kPa`, or `fixed gap`.
     pub series: String,
     pub channel: String,
+    /// What it is fitted against: `U/H` (the stresses) or `U` (the film thickness).
+    pub against: &'static str,
     pub slope: f64,
     pub slope_sem: f64,
     pub points: usize,
@@ -258,13 +260,15 @@ fn shear_rate(speed_m_s: f64, film: Value) -> Value {
     }
 }
 
-/// The continuum tier at the point's scene: it starts at its solved steady state, so one
-/// DAQ sample of it is that state.
+/// The continuum tier at the point's scene: it starts at its solved steady state, so two
+/// DAQ samples of it, measured from the start, are that state.
 fn continuum_row(point: &str, scene: &Scene) -> Result<Row, BridgeError> {
-    let tier = Tier::Continuum(Box::new(ContinuumTier::for_scene(scene)));
-    let mut engine = twin::engine::build(scene, &tier, None)?;
-    let sample_s = scene.measure.sample_s;
-    engine.advance_to(sample_s);
+    let mut scene = scene.clone();
+    scene.measure.warmup_s = 0.0;
+    let tier = Tier::Continuum(Box::new(ContinuumTier::for_scene(&scene)));
+    let mut engine = twin::engine::build(&scene, &tier, None)?;
+    engine.advance_to(2.0 * scene.measure.sample_s);
+    let scene = &scene;
     let summary = serde_json::to_value(engine.summary()).expect("summaries serialise");
     row(point, "continuum".into(), scene, &summary, None)
 }
@@ -345,7 +349,9 @@ fn dem_rows(
     Ok(file)
 }
 
-/// Per source: the slopes over every load-controlled point, per load, and on the fixed gap.
+/// Per source and load: the film thickness against the speed (the dilation; under load
+/// control the normal stress is the setpoint, so the collisional scaling can only show
+/// there) and the shear stresses against U/H; on the fixed gap every stress against U/H.
 fn fits(rows: &[Row]) -> Vec<Fit> {
     let mut sources: Vec<&str> = Vec::new();
     for r in rows {
@@ -356,27 +362,23 @@ fn fits(rows: &[Row]) -> Vec<Fit> {
     let mut out = Vec::new();
     for source in sources {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.source == source).collect();
-        let mut loads: Vec<f64> = mine.iter().filter_map(|r| r.load_pa).collect();
-        loads.sort_by(f64::total_cmp);
-        loads.dedup();
-        let mut series: Vec<(String, Vec<&Row>, &[&str])> = vec![(
-            "load control".into(),
-            mine.iter()
-                .filter(|r| r.control == Control::Load)
-                .copied()
-                .collect(),
-            &STRESSES,
-        )];
-        for load in loads {
-            series.push((
-                format!("load control, P = {}", kilopascals(load)),
-                mine.iter()
-                    .filter(|r| r.load_pa == Some(load))
-                    .copied()
-                    .collect(),
-                &["shear_stress_pa.top", "shear_stress_pa.bottom"],
-            ));
-        }
+        let mut series: Vec<(String, Vec<&Row>, &[&str])> = loads(rows)
+            .into_iter()
+            .map(|load| {
+                (
+                    format!("load control, P = {}", kilopascals(load)),
+                    mine.iter()
+                        .filter(|r| r.load_pa == Some(load))
+                        .copied()
+                        .collect(),
+                    &[
+                        "film_thickness_m",
+                        "shear_stress_pa.top",
+                        "shear_stress_pa.bottom",
+                    ][..],
+                )
+            })
+            .collect();
         series.push((
             "fixed gap".into(),
             mine.iter()
@@ -387,15 +389,18 @@ fn fits(rows: &[Row]) -> Vec<Fit> {
         ));
         for (name, members, channels) in series {
             for channel in channels {
-                let points: Vec<(Value, Value)> = members
-                    .iter()
-                    .map(|r| (r.shear_rate_1_s, r.stresses[*channel]))
-                    .collect();
+                let points: Vec<(Value, Value)> =
+                    members.iter().map(|r| r.fitted(channel)).collect();
                 if let Some((slope, slope_sem, reduced_chi_square)) = log_slope(&points) {
                     out.push(Fit {
                         source: source.to_string(),
                         series: name.clone(),
                         channel: channel.to_string(),
+                        against: if *channel == "film_thickness_m" {
+                            "U"
+                        } else {
+                            "U/H"
+                        },
                         slope,
                         slope_sem,
                         points: points.len(),
@@ -406,6 +411,29 @@ fn fits(rows: &[Row]) -> Vec<Fit> {
         }
     }
     out
+}
+
+impl Row {
+    /// The (x, y) a fit of `channel` takes: the film against the speed, a stress against U/H.
+    fn fitted(&self, channel: &str) -> (Value, Value) {
+        if channel == "film_thickness_m" {
+            let speed = Value {
+                mean: self.speed_m_s,
+                sem: 0.0,
+            };
+            (speed, self.film_thickness_m)
+        } else {
+            (self.shear_rate_1_s, self.stresses[channel])
+        }
+    }
+}
+
+/// The load setpoints of the load-controlled rows, ascending.
+fn loads(rows: &[Row]) -> Vec<f64> {
+    let mut loads: Vec<f64> = rows.iter().filter_map(|r| r.load_pa).collect();
+    loads.sort_by(f64::total_cmp);
+    loads.dedup();
+    loads
 }
 
 fn kilopascals(load_pa: f64) -> String {
@@ -473,15 +501,16 @@ pub fn log_slope(points: &[(Value, Value)]) -> Option<(f64, f64, f64)> {
 /// The comparison as Markdown: the slopes, then every point.
 pub fn markdown(c: &Comparison) -> String {
     let mut text = format!(
-        "# {}: the paper's comparison\n\nLog-log slopes of wall stress against the shear rate U/H (weighted least squares; ± one standard error, scaled by the reduced chi-square where the points scatter more than their errors).\n\n| source | series | channel | slope | points | reduced chi-square |\n|---|---|---|---|---|---|\n",
+        "# {}: the paper's comparison\n\nLog-log slopes of the wall stresses against the shear rate U/H, and of the film thickness against the speed U under load control (weighted least squares; ± one standard error, scaled by the reduced chi-square where the points scatter more than their errors).\n\n| source | series | channel | against | slope | points | reduced chi-square |\n|---|---|---|---|---|---|---|\n",
         c.study
     );
     for f in &c.fits {
         text += &format!(
-            "| {} | {} | {} | {:.2} ± {:.2} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.2} ± {:.2} | {} | {} |\n",
             f.source,
             f.series,
             f.channel,
+            f.against,
             f.slope,
             f.slope_sem,
             f.points,
@@ -556,23 +585,21 @@ pub fn figure(c: &Comparison, path: &Path) -> Result<PathBuf, BridgeError> {
 
 fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
     let e = |err: &dyn std::fmt::Display| err.to_string();
-    let root = BitMapBackend::new(path, (1800, 850)).into_drawing_area();
+    let root = BitMapBackend::new(path, (2400, 850)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
     let (title, body) = root.split_vertically(50);
     title
         .titled(
             &format!(
-                "{}: wall stresses against the shear rate U/H (lid; colour: load, grey: fixed gap)",
+                "{}: the lid's stresses against U/H, and the film against U (colour: load; grey: fixed gap; dashed: the particle tier's fits)",
                 c.study
             ),
             ("sans-serif", 26),
         )
         .map_err(|x| e(&x))?;
-    let panels = body.split_evenly((1, 2));
-    let mut loads: Vec<f64> = c.rows.iter().filter_map(|r| r.load_pa).collect();
-    loads.sort_by(f64::total_cmp);
-    loads.dedup();
-    let colour_of = |r: &Row| match r.load_pa {
+    let panels = body.split_evenly((1, 3));
+    let loads = loads(&c.rows);
+    let colour_of_load = |load: Option<f64>| match load {
         Some(p) => SERIES_COLOURS[loads.iter().position(|l| *l == p).unwrap_or(0) % 3],
         None => SERIES_COLOURS[3],
     };
@@ -582,26 +609,50 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
             sources.push(&r.source);
         }
     }
-    for (panel, channel, label) in [
-        (&panels[0], "normal_stress_pa.top", "lid normal stress (Pa)"),
-        (&panels[1], "shear_stress_pa.top", "lid shear stress (Pa)"),
+    for (panel, channel, y_desc, x_desc) in [
+        (
+            &panels[0],
+            "normal_stress_pa.top",
+            "lid normal stress (Pa)",
+            "shear rate U/H (1/s)",
+        ),
+        (
+            &panels[1],
+            "shear_stress_pa.top",
+            "lid shear stress (Pa)",
+            "shear rate U/H (1/s)",
+        ),
+        (
+            &panels[2],
+            "film_thickness_m",
+            "film thickness H (mm)",
+            "trough speed U (m/s)",
+        ),
     ] {
+        let film = channel == "film_thickness_m";
+        // The film of a fixed gap is its input, not a response: not drawn.
+        let drawn: Vec<&Row> = c
+            .rows
+            .iter()
+            .filter(|r| !(film && r.control == Control::Gap))
+            .collect();
         let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) =
             (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
-        for r in &c.rows {
-            let v = r.stresses[channel].mean;
-            x_lo = x_lo.min(r.shear_rate_1_s.mean);
-            x_hi = x_hi.max(r.shear_rate_1_s.mean);
-            y_lo = y_lo.min(v);
-            y_hi = y_hi.max(v);
+        for r in &drawn {
+            let (x, y) = r.fitted(channel);
+            x_lo = x_lo.min(x.mean);
+            x_hi = x_hi.max(x.mean);
+            y_lo = y_lo.min(y.mean);
+            y_hi = y_hi.max(y.mean);
         }
         if !(x_lo.is_finite() && y_lo.is_finite() && x_lo > 0.0 && y_lo > 0.0) {
             return Err("no positive points to draw".into());
         }
         // Log axes drawn as log10 coordinates: a range inside one decade still gets ticks.
         let lg = |v: f64| v.log10();
+        let (y_pad, y_scale) = if film { (1.01, 1e3) } else { (1.5, 1.0) };
         let (x0, x1) = (lg(x_lo / 1.25), lg(x_hi * 1.25));
-        let (y0, y1) = (lg(y_lo / 1.5), lg(y_hi * 1.5));
+        let (y0, y1) = (lg(y_lo / y_pad), lg(y_hi * y_pad));
         let mut chart = ChartBuilder::on(panel)
             .margin(20)
             .x_label_area_size(60)
@@ -610,40 +661,59 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
             .map_err(|x| e(&x))?;
         chart
             .configure_mesh()
-            .x_desc("shear rate U/H (1/s), log scale")
-            .y_desc(format!("{label}, log scale"))
+            .x_desc(format!("{x_desc}, log scale"))
+            .y_desc(format!("{y_desc}, log scale"))
             .label_style(("sans-serif", 18))
             .axis_desc_style(("sans-serif", 20))
             .x_labels(8)
             .y_labels(8)
-            .x_label_formatter(&|x| format!("{:.0}", 10f64.powf(*x)))
-            .y_label_formatter(&|y| format!("{:.0}", 10f64.powf(*y)))
+            .x_label_formatter(&|x| {
+                let v = 10f64.powf(*x);
+                if v < 10.0 {
+                    format!("{v:.2}")
+                } else {
+                    format!("{v:.0}")
+                }
+            })
+            .y_label_formatter(&|y| {
+                let v = 10f64.powf(*y) * y_scale;
+                if film {
+                    format!("{v:.3}")
+                } else {
+                    format!("{v:.0}")
+                }
+            })
             .draw()
             .map_err(|x| e(&x))?;
         for source in &sources {
-            let mine: Vec<&Row> = c.rows.iter().filter(|r| r.source == *source).collect();
-            let at = |r: &Row| (lg(r.shear_rate_1_s.mean), lg(r.stresses[channel].mean));
+            let mine: Vec<&Row> = drawn
+                .iter()
+                .filter(|r| r.source == *source)
+                .copied()
+                .collect();
             // Error bars: one standard error.
             chart
                 .draw_series(
                     mine.iter()
-                        .filter(|r| r.stresses[channel].sem.is_finite())
+                        .filter(|r| r.fitted(channel).1.sem.is_finite())
                         .map(|r| {
-                            let v = r.stresses[channel];
-                            let x = lg(r.shear_rate_1_s.mean);
+                            let (x, y) = r.fitted(channel);
                             PathElement::new(
                                 vec![
-                                    (x, lg((v.mean - v.sem).max(y_lo / 1.5))),
-                                    (x, lg(v.mean + v.sem)),
+                                    (lg(x.mean), lg((y.mean - y.sem).max(y_lo / y_pad))),
+                                    (lg(x.mean), lg(y.mean + y.sem)),
                                 ],
-                                colour_of(r).stroke_width(2),
+                                colour_of_load(r.load_pa).stroke_width(2),
                             )
                         }),
                 )
                 .map_err(|x| e(&x))?;
             let kind = Marker::of(source);
             chart
-                .draw_series(mine.iter().map(|r| kind.at(at(r), colour_of(r))))
+                .draw_series(mine.iter().map(|r| {
+                    let (x, y) = r.fitted(channel);
+                    kind.at((lg(x.mean), lg(y.mean)), colour_of_load(r.load_pa))
+                }))
                 .map_err(|x| e(&x))?
                 .label(source.to_string())
                 .legend(move |(x, y)| kind.at((x + 10, y), BLACK));
@@ -652,22 +722,25 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
             .fits
             .iter()
             .filter(|f| f.source == "particle" && f.channel == channel)
-            .filter(|f| f.series == "load control" || f.series == "fixed gap")
         {
-            let members: Vec<&Row> = c
+            let load = loads
+                .iter()
+                .copied()
+                .find(|l| fit.series == format!("load control, P = {}", kilopascals(*l)));
+            let members: Vec<(f64, f64)> = c
                 .rows
                 .iter()
-                .filter(|r| r.source == "particle")
-                .filter(|r| (r.control == Control::Gap) == (fit.series == "fixed gap"))
+                .filter(|r| r.source == "particle" && r.load_pa == load)
+                .filter(|r| load.is_some() || r.control == Control::Gap)
+                .map(|r| {
+                    let (x, y) = r.fitted(channel);
+                    (x.mean, y.mean)
+                })
                 .collect();
-            let Some(line) = fit_line(&members, channel, fit.slope) else {
+            let Some(line) = fit_line(&members, fit.slope) else {
                 continue;
             };
-            let colour = if fit.series == "fixed gap" {
-                SERIES_COLOURS[3]
-            } else {
-                BLACK
-            };
+            let colour = colour_of_load(load);
             chart
                 .draw_series(DashedLineSeries::new(
                     line.into_iter().map(|(x, y)| (lg(x), lg(y))),
@@ -686,7 +759,11 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(if film {
+                SeriesLabelPosition::UpperLeft
+            } else {
+                SeriesLabelPosition::LowerRight
+            })
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 16))
@@ -696,25 +773,19 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
     root.present().map_err(|x| e(&x))
 }
 
-/// The fitted line through the members' geometric mean, over their shear rates.
-fn fit_line(members: &[&Row], channel: &str, slope: f64) -> Option<Vec<(f64, f64)>> {
-    if members.len() < 2 {
+/// The fitted line through the points' geometric mean, over their x range.
+fn fit_line(points: &[(f64, f64)], slope: f64) -> Option<Vec<(f64, f64)>> {
+    if points.len() < 2 {
         return None;
     }
-    let n = members.len() as f64;
-    let mx = members
+    let n = points.len() as f64;
+    let mx = points.iter().map(|(x, _)| x.ln()).sum::<f64>() / n;
+    let my = points.iter().map(|(_, y)| y.ln()).sum::<f64>() / n;
+    let (lo, hi) = points
         .iter()
-        .map(|r| r.shear_rate_1_s.mean.ln())
-        .sum::<f64>()
-        / n;
-    let my = members
-        .iter()
-        .map(|r| r.stresses[channel].mean.ln())
-        .sum::<f64>()
-        / n;
-    let (lo, hi) = members.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
-        (lo.min(r.shear_rate_1_s.mean), hi.max(r.shear_rate_1_s.mean))
-    });
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), (x, _)| {
+            (lo.min(*x), hi.max(*x))
+        });
     Some(
         [lo, hi]
             .iter()
