@@ -93,6 +93,7 @@ def main():
         points.append(gap_point(a.out, speed, a))
         print(f"{points[-1]['label']}: {points[-1]['wall_time_s']:.0f} s", flush=True)
     doc = {
+        "source": f"LIGGGHTS E={MODULUS_PA:g}",
         "code": f"LIGGGHTS {liggghts_version()} (Debian package liggghts)",
         "contacts": f"Hertz-Mindlin, tangential history, E {MODULUS_PA:g} Pa, Poisson 0.3, "
                     "restitution 0.9, friction 0.5; no curvature force",

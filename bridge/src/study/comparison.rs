@@ -289,8 +289,12 @@ fn dem_rows(
         serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
     let points: Vec<DemPoint> =
         serde_json::from_value(file["points"].take()).map_err(|e| bad(format!("points: {e}")))?;
-    let code = file["code"].as_str().unwrap_or("DEM").to_string();
-    let source = code.split(" (").next().unwrap_or("DEM").to_string();
+    // Its `source` names it in the table and legend (else the first words of its `code`).
+    let source = match (file["source"].as_str(), file["code"].as_str()) {
+        (Some(name), _) => name.to_string(),
+        (None, Some(code)) => code.split(" (").next().unwrap_or(code).to_string(),
+        (None, None) => "DEM".to_string(),
+    };
     let particle: Vec<Row> = rows
         .iter()
         .filter(|r| r.source == "particle")
@@ -506,7 +510,7 @@ pub fn markdown(c: &Comparison) -> String {
     );
     for f in &c.fits {
         text += &format!(
-            "| {} | {} | {} | {} | {:.2} ± {:.2} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.3} ± {:.3} | {} | {} |\n",
             f.source,
             f.series,
             f.channel,
@@ -750,7 +754,7 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
                 ))
                 .map_err(|x| e(&x))?
                 .label(format!(
-                    "particle, {}: slope {:.2} ± {:.2}",
+                    "particle, {}: slope {:.3} ± {:.3}",
                     fit.series, fit.slope, fit.slope_sem
                 ))
                 .legend(move |(x, y)| {
