@@ -119,6 +119,11 @@ def record(args):
         depth=100, reliability=ReliabilityPolicy.RELIABLE))
     setpoint_subs = wait_until(node, lambda: speed_pub.get_subscription_count() > 0
                                and load_pub.get_subscription_count() > 0, args.discovery_timeout)
+    # A service reply goes to the client's reply reader, which the node must have discovered
+    # first (wait_for_service only proves the request path): create the client now, so the
+    # settle below covers its discovery too (made just before the call, its reply was lost
+    # once in CI under load).
+    resume_client = node.create_client(Trigger, f"{NS}/resume") if args.resume else None
     # As above: the node's readers must match our writers too, or volatile setpoints are lost.
     settle = time.monotonic() + 1.0
     while time.monotonic() < settle:
@@ -138,8 +143,8 @@ def record(args):
             m.fluid_pressure = value
             load_pub.publish(m)
     services = {}
-    if args.resume:
-        services["resume"] = call(node, node.create_client(Trigger, f"{NS}/resume"))
+    if resume_client is not None:
+        services["resume"] = call(node, resume_client)
     deadline = time.monotonic() + args.wall_timeout
     until_ns = round(args.until_sim * 1e9)
     while time.monotonic() < deadline:
@@ -229,10 +234,11 @@ def latency(args):
         [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.monotonic_ns()]), qos_for(""))
     node.create_subscription(Clock, "/clock", lambda m: done.update(
         clock_ns=m.clock.sec * 1_000_000_000 + m.clock.nanosec), qos_for("/clock"))
+    resume_client = node.create_client(Trigger, f"{NS}/resume")  # early: see record()
     print("ready", flush=True)
     wait_for_publishers(node, [f"{NS}/lid/load_cell", "/clock"], args.discovery_timeout)
     wait_until(node, lambda: False, 1.0)
-    call(node, node.create_client(Trigger, f"{NS}/resume"))
+    call(node, resume_client)
     until_ns = round(args.until_sim * 1e9)
     deadline = time.monotonic() + args.wall_timeout
     while done["clock_ns"] < until_ns and time.monotonic() < deadline:
