@@ -22,6 +22,7 @@ use twin::Scene;
 
 use super::file::StudyFile;
 use super::plan::Plan;
+use super::report::read;
 use super::task::{Layout, RunResult, TimingResult};
 use crate::BridgeError;
 
@@ -187,14 +188,6 @@ pub fn collect(
     })
 }
 
-fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BridgeError> {
-    let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| BridgeError::File {
-        path: path.to_path_buf(),
-        reason: format!("not a study result: {e}"),
-    })
-}
-
 fn control_of(scene: &Scene) -> Control {
     match scene.effects.floating_lid {
         Effect::On(_) => Control::Load,
@@ -357,14 +350,8 @@ fn dem_rows(
 /// control the normal stress is the setpoint, so the collisional scaling can only show
 /// there) and the shear stresses against U/H; on the fixed gap every stress against U/H.
 fn fits(rows: &[Row]) -> Vec<Fit> {
-    let mut sources: Vec<&str> = Vec::new();
-    for r in rows {
-        if !sources.contains(&r.source.as_str()) {
-            sources.push(&r.source);
-        }
-    }
     let mut out = Vec::new();
-    for source in sources {
+    for source in sources(rows) {
         let mine: Vec<&Row> = rows.iter().filter(|r| r.source == source).collect();
         let mut series: Vec<(String, Vec<&Row>, &[&str])> = loads(rows)
             .into_iter()
@@ -430,6 +417,17 @@ impl Row {
             (self.shear_rate_1_s, self.stresses[channel])
         }
     }
+}
+
+/// The rows' sources, in their first row's order.
+fn sources(rows: &[Row]) -> Vec<&str> {
+    let mut sources: Vec<&str> = Vec::new();
+    for r in rows {
+        if !sources.contains(&r.source.as_str()) {
+            sources.push(&r.source);
+        }
+    }
+    sources
 }
 
 /// The load setpoints of the load-controlled rows, ascending.
@@ -607,12 +605,7 @@ fn draw(c: &Comparison, path: &Path) -> Result<(), String> {
         Some(p) => SERIES_COLOURS[loads.iter().position(|l| *l == p).unwrap_or(0) % 3],
         None => SERIES_COLOURS[3],
     };
-    let mut sources: Vec<&str> = Vec::new();
-    for r in &c.rows {
-        if !sources.contains(&r.source.as_str()) {
-            sources.push(&r.source);
-        }
-    }
+    let sources = sources(&c.rows);
     for (panel, channel, y_desc, x_desc) in [
         (
             &panels[0],

@@ -316,7 +316,9 @@ fn spread(seed_sd: f64, seeds: usize) -> f64 {
     }
 }
 
-fn read<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, BridgeError> {
+pub(super) fn read<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+) -> Result<T, BridgeError> {
     let text = std::fs::read_to_string(path).map_err(|e| BridgeError::io(path, e))?;
     serde_json::from_str(&text).map_err(|e| BridgeError::File {
         path: path.to_path_buf(),
