@@ -4,9 +4,13 @@
 //! Steady runs on a grid of operating points (speed x load; speed only with a fixed gap)
 //! are fitted, a few more are held out to state the error, and ensembles of step runs
 //! (a speed or load step from one point to another, several seeds each) give the
-//! transients. Every run starts from the scene's packed bed at its own point, runs
+//! transients. Every run starts at its own point from the scene's packed bed, or from a
+//! prepared bed (`--load-state`, a checkpoint moved to the run's speed and load), runs
 //! `warmup_s` and then measures `window_s` (the summary's autocorrelation-corrected
-//! statistics), each on one thread; runs go `jobs` at a time. The same runs also judge the
+//! statistics), each on one thread; runs go `jobs` at a time. From a prepared bed every seed
+//! of a step ensemble starts from the same beads, so seed `k` first shears
+//! `k x ensemble_spacing_s` more at the point before the step: the members are the steady
+//! flow sampled at different times. The same runs also judge the
 //! continuum tier at those points, so the tier table can state its error too.
 
 use std::collections::BTreeMap;
@@ -26,7 +30,7 @@ use twin::surrogate::{
     SteadyRun, StepRun,
 };
 use twin::Engine;
-use twin::{DaqSample, Scene, SetpointKind, Tier, Twin};
+use twin::{Checkpoint, DaqSample, Scene, SetpointKind, Tier, Twin};
 
 use crate::mcap_log::VERSION;
 use crate::progress::SimProgress;
@@ -79,6 +83,10 @@ pub struct CalibrateArgs {
     /// Runs at a time (each on one thread).
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,
+    /// From a prepared bed (`--load-state`): the sim time between the starts of a step
+    /// ensemble's members, s (several correlation times of the flow, so they are independent).
+    #[arg(long, default_value_t = 0.02)]
+    pub ensemble_spacing_s: f64,
 }
 
 /// What `--report` holds.
@@ -150,10 +158,17 @@ pub fn run(
     ]);
     crate::outputs::check(&outputs, &args.scene.inputs())?;
     let scene = args.scene.scene()?;
+    let start = args
+        .scene
+        .load_state
+        .as_deref()
+        .map(crate::scene_file::load_checkpoint)
+        .transpose()?;
     for (name, v) in [
         ("--warmup-s", args.warmup_s),
         ("--window-s", args.window_s),
         ("--after-step-s", args.after_step_s),
+        ("--ensemble-spacing-s", args.ensemble_spacing_s),
     ] {
         if !(v.is_finite() && v > 0.0 && v <= 10.0) {
             return Err(BridgeError::Usage(format!(
@@ -219,10 +234,13 @@ pub fn run(
     let started = Instant::now();
     let cpu_started = process_cpu_s();
     let total = jobs.len();
-    // Sim time each job runs: warm-up then the window, or warm-up then the step's aftermath.
+    // Sim time each job runs: warm-up then the window, or (after a prepared bed's spacing)
+    // warm-up then the step's aftermath.
     let job_s = |job: &Job| match job {
         Job::Steady { .. } => args.warmup_s + args.window_s,
-        Job::Step { .. } => args.warmup_s + args.after_step_s,
+        Job::Step { seed_offset, .. } => {
+            spacing_s(&scene, args, start.as_ref(), *seed_offset) + args.warmup_s + args.after_step_s
+        }
     };
     let total_s: f64 = jobs.iter().map(job_s).sum();
     let next = AtomicUsize::new(0);
@@ -237,7 +255,8 @@ pub fn run(
                 }
                 let k = next.fetch_add(1, Ordering::SeqCst);
                 let Some(job) = jobs.get(k) else { break };
-                let Some(done) = run_job(&scene, args, job, stop).transpose() else {
+                let Some(done) = run_job(&scene, start.as_ref(), args, job, stop).transpose()
+                else {
                     break;
                 };
                 let (n, done_s) = {
@@ -405,9 +424,40 @@ fn advance(twin: &mut Twin, steps: u64, stop: Stop) -> Option<Vec<DaqSample>> {
     Some(samples)
 }
 
+/// The extra sim time seed `seed_offset` of a step ensemble shears before its warm-up, in
+/// whole DAQ samples so that every member's samples fall at the same times: none from the
+/// packed bed, where the seed makes another bed.
+fn spacing_s(
+    scene: &Scene,
+    args: &CalibrateArgs,
+    start: Option<&Checkpoint>,
+    seed_offset: u64,
+) -> f64 {
+    match start {
+        Some(_) => member_offset_s(scene.measure.sample_s, args.ensemble_spacing_s, seed_offset),
+        None => 0.0,
+    }
+}
+
+/// `seed_offset x spacing_s`, rounded to whole samples of `sample_s`.
+fn member_offset_s(sample_s: f64, spacing_s: f64, seed_offset: u64) -> f64 {
+    (seed_offset as f64 * spacing_s / sample_s).round() * sample_s
+}
+
+/// A twin of `scene` on one thread, from the prepared bed when there is one.
+fn new_twin(scene: &Scene, start: Option<&Checkpoint>) -> Result<Twin, BridgeError> {
+    let mut twin = match start {
+        Some(checkpoint) => crate::scene_file::twin_at_scene_setpoints(scene, checkpoint)?,
+        None => Twin::new(scene)?,
+    };
+    twin.set_threads(1)?;
+    Ok(twin)
+}
+
 /// One run; `None` when a signal stopped it.
 fn run_job(
     scene: &Scene,
+    start: Option<&Checkpoint>,
     args: &CalibrateArgs,
     job: &Job,
     stop: Stop,
@@ -419,8 +469,7 @@ fn run_job(
             held_out,
         } => {
             let scene = at_point(scene, *point, args.warmup_s)?;
-            let mut twin = Twin::new(&scene)?;
-            twin.set_threads(1)?;
+            let mut twin = new_twin(&scene, start)?;
             let steps = scene
                 .steps_in(args.warmup_s + args.window_s)
                 .unwrap_or_default();
@@ -444,8 +493,16 @@ fn run_job(
         } => {
             let mut scene = at_point(scene, *before, args.warmup_s)?;
             scene.seed += 1000 * (seed_offset + 1);
-            let mut twin = Twin::new(&scene)?;
-            twin.set_threads(1)?;
+            let mut twin = new_twin(&scene, start)?;
+            let spacing = scene
+                .steps_in(spacing_s(&scene, args, start, *seed_offset))
+                .unwrap_or_default();
+            if advance(&mut twin, spacing, stop).is_none() {
+                return Ok(None);
+            }
+            // Every member's samples on the same clock: sim time since its warm-up began
+            // (a prepared bed's sim time goes on from its checkpoint's).
+            let recording_from_s = twin.time_s();
             let steps = scene.steps_in(args.warmup_s).unwrap_or_default();
             let Some(mut samples) = advance(&mut twin, steps, stop) else {
                 return Ok(None);
@@ -462,6 +519,9 @@ fn run_job(
                 return Ok(None);
             };
             samples.extend(after_step);
+            for sample in &mut samples {
+                sample.time_s -= recording_from_s;
+            }
             Ok(Some(Done::Step {
                 label: label.clone(),
                 before: *before,
@@ -518,4 +578,18 @@ fn continuum_residuals<'a>(
 fn process_cpu_s() -> f64 {
     let t = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
     t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
+
+#[cfg(test)]
+mod tests {
+    use super::member_offset_s;
+
+    #[test]
+    fn ensemble_members_start_whole_samples_apart() {
+        assert_eq!(member_offset_s(1e-3, 0.02, 0), 0.0);
+        assert!((member_offset_s(1e-3, 0.02, 3) - 0.06).abs() < 1e-15);
+        // 2.4 samples apart rounds to 2: the members' samples fall at the same times.
+        assert!((member_offset_s(1e-3, 0.0024, 1) - 0.002).abs() < 1e-15);
+        assert!((member_offset_s(1e-3, 0.0024, 2) - 0.005).abs() < 1e-15);
+    }
 }

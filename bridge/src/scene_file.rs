@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use twin::engine::CheckpointFile;
 use twin::scene::Override;
-use twin::{Checkpoint, Engine, Scene, SetpointKind};
+use twin::{Checkpoint, Engine, Scene, SetpointKind, Twin};
 
 use crate::tiers::{TierArgs, TierChoice, TierName};
 use crate::BridgeError;
@@ -148,6 +148,16 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, BridgeError> {
         reason: format!("not a sheartwin state: {e}"),
     })?;
     Ok(file.into_checkpoint())
+}
+
+/// A particle twin of `scene` from `checkpoint`'s beads and lid, at the scene's own speed and
+/// load rather than the ones the checkpoint was saved at: a prepared bed moved to another
+/// operating point.
+pub fn twin_at_scene_setpoints(scene: &Scene, checkpoint: &Checkpoint) -> Result<Twin, BridgeError> {
+    let mut twin = Twin::from_checkpoint(scene, checkpoint)?;
+    twin.set_speed(scene.drive.speed_m_s)?;
+    twin.set_load(scene.drive.load_pa)?;
+    Ok(twin)
 }
 
 /// Writes `engine`'s checkpoint to `path`.

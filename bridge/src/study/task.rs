@@ -13,7 +13,7 @@ use twin::engine::CheckpointFile;
 use twin::{Checkpoint, Engine, Scene, Twin};
 
 use super::plan::{Bed, Plan, Run, Task, Timing};
-use crate::scene_file::load_checkpoint;
+use crate::scene_file::{load_checkpoint, twin_at_scene_setpoints};
 use crate::BridgeError;
 
 /// What a measuring run writes: its run and the twin's summary of it.
@@ -174,13 +174,7 @@ fn ensure_bed(layout: &Layout, bed: &Bed) -> Result<Checkpoint, BridgeError> {
     }
     let scene = scene_of(&bed.scene_toml)?;
     let mut twin = match &bed.start {
-        Some(start) => {
-            let mut twin = Twin::from_checkpoint(&scene, &load_checkpoint(start)?)?;
-            // The checkpoint carries the speed and load it was saved at; the bed is the point's.
-            twin.set_speed(scene.drive.speed_m_s)?;
-            twin.set_load(scene.drive.load_pa)?;
-            twin
-        }
+        Some(start) => twin_at_scene_setpoints(&scene, &load_checkpoint(start)?)?,
         None => Twin::new(&scene)?,
     };
     twin.set_threads(1)?;
