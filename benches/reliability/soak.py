@@ -80,13 +80,18 @@ hours = SECONDS / 3600
 window = [t for t in diagnostics_at if start + 1 <= t < start + SECONDS - 1]
 per_second = [sum(1 for t in window if s <= t - start < s + 1) for s in range(1, int(SECONDS) - 1)]
 size = LOG.stat().st_size
+# The series behind the summary, for figures the summary leaves out (memory at a given minute).
+(OUT / "series.json").write_text(json.dumps({"rss_bytes_per_s": rss, "diagnostics_per_s": per_second}))
 print(json.dumps({
     "seconds": SECONDS,
-    "rss_mb": {"first": rss[0] / 1e6, "last": rss[-1] / 1e6, "peak": max(rss) / 1e6,
+    "rss_mb": {"first": rss[0] / 1e6, "after_3_min": rss[min(180, len(rss) - 1)] / 1e6,
+               "last": rss[-1] / 1e6, "peak": max(rss) / 1e6,
                "drift_mb_per_hour": (settled[-1] - settled[0]) / 1e6 / (len(settled) / 3600) if len(settled) > 1 else None,
                "every_tenth": [round(r / 1e6, 1) for r in rss[:: max(1, len(rss) // 10)]]},
     "clock": {"received": len(clocks), "logged": logged, "gaps": sum(1 for s in steps if s > 1_000_000),
-              "repeats": sum(1 for s in steps if s <= 0)},
-    "diagnostics_per_s": {"least": min(per_second, default=None), "most": max(per_second, default=None)},
+              "repeats": sum(1 for s in steps if s <= 0),
+              "missing": sum(round(s / 1_000_000) - 1 for s in steps if s > 1_000_000)},
+    "diagnostics_per_s": {"least": min(per_second, default=None), "most": max(per_second, default=None),
+                          "windows": len(per_second), "windows_with_none": sum(1 for n in per_second if n == 0)},
     "log": {"bytes": size, "bytes_per_hour": size / hours},
 }, indent=1))
