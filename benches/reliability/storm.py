@@ -79,15 +79,17 @@ def send(binary, seconds, out):
     if log.exists():
         log.unlink()
     os.environ.update(ROS_DOMAIN_ID="84", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    pin = ["taskset", "-c", TASKSET] if TASKSET else []
     node_proc = subprocess.Popen(
-        (["taskset", "-c", TASKSET] if TASKSET else []) + [binary, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", "surrogate",
-         "--mcap", str(log)],
+        pin + [binary, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", "surrogate",
+               "--mcap", str(log)],
         env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=open(out / "node.stderr", "w"))
     rclpy.init()
     node = rclpy.create_node("sheartwin_storm")
     # The channel table's QoS for setpoint/speed: reliable, volatile, keep last 1000.
-    qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL if HISTORY == "keep_all" else HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    history = HistoryPolicy.KEEP_ALL if HISTORY == "keep_all" else HistoryPolicy.KEEP_LAST
+    qos = QoSProfile(depth=1000, history=history, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
     pub = node.create_publisher(TwistStamped, "/sheartwin/setpoint/speed", qos)
     latest = [None]  # (clock ns, monotonic ns when it came)
 
@@ -144,8 +146,8 @@ def send(binary, seconds, out):
             value, stamp, _ = BAD[bad_at[k] % len(BAD)]
             publish(value, last_stamp[0] if stamp is None else stamp, "bad")
     storm_end = time.monotonic_ns()
-    # The storm's last setpoints fall due within LEAD_NS; then the queue is empty.
-    time.sleep(0.2)
+    # The storm's last setpoints fall due within their lead; then the queue is empty.
+    time.sleep(0.2 + 4 * LEAD_NS * 1e-9)
     # Each in a block of its own (a refused one is logged at the sim time it was refused,
     # which the log's time rule raises to the last accepted one's block: never its own).
     far = (latest[0][0] + FAR_NS) // 50_000 * 50_000 + 25_000
