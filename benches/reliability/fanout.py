@@ -33,9 +33,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SUBS = int(os.environ.get("FANOUT_SUBS", "10"))
-# The DAQ period of scenes/small.toml (measure.sample_s, its default 1 ms): one sample a step
-# of the header stamps.
-SAMPLE_NS = 1_000_000
+# The DAQ period: scenes/small.toml's (measure.sample_s, its default 1 ms), or FANOUT_SAMPLE_S
+# (the node gets `--set measure.sample_s=...`): one sample a step of the header stamps.
+SAMPLE_S = os.environ.get("FANOUT_SAMPLE_S", "")
+SAMPLE_NS = round(float(SAMPLE_S or "0.001") * 1e9)
 NS = "/sheartwin"
 # Every channel the node publishes at the DAQ rate (msgs::channels::CHANNELS), and
 # /diagnostics (1 Hz of wall time). /rosout (events only, transient local) is left out.
@@ -76,14 +77,15 @@ def run(binary, seconds, out):
     out.mkdir(parents=True, exist_ok=True)
     log = out / "fanout.mcap"
     for old in [log, *out.glob("*.ready"), *out.glob("sub_*.json")]:
-        old.unlink()
+        old.unlink(missing_ok=True)
     stall_s = float(os.environ.get("FANOUT_STALL_S", str(seconds / 4)))
     phase_s = (seconds - stall_s) / 3  # baseline, fan-out and after alike
     os.environ.update(ROS_DOMAIN_ID="85", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env = dict(os.environ)
     node_proc = subprocess.Popen(
         ["taskset", "-c", "0", binary, "run", "--scene", str(ROOT / "scenes/small.toml"),
-         "--tier", "surrogate", "--mcap", str(log)],
+         "--tier", "surrogate", "--mcap", str(log)]
+        + (["--set", f"measure.sample_s={SAMPLE_S}"] if SAMPLE_S else []),
         env=env, stdout=subprocess.DEVNULL, stderr=open(out / "node.stderr", "w"))
     # Stepping once the log has its first chunks (a chunk closes when a second old).
     limit = time.monotonic() + 60
@@ -103,6 +105,9 @@ def run(binary, seconds, out):
     procs = {"node": node_proc}
     mark("baseline", procs)
     time.sleep(phase_s)
+    # Joining (the subscribers start, discover and match) is a phase of its own, outside the
+    # baseline and the fan-out alike.
+    mark("join", procs)
     for name, count in [("a", SUBS), ("b", SUBS), ("stall", 1)]:
         procs[name] = subprocess.Popen(
             ["taskset", "-c", "1", sys.executable, __file__, "sub", name, str(count), str(out)],
@@ -133,6 +138,7 @@ def run(binary, seconds, out):
     assert node_proc.returncode == 0, (out / "node.stderr").read_text()
     (out / "phases.json").write_text(json.dumps({
         "seconds": seconds, "subs_per_channel": SUBS, "stall_s": stall_s, "phase_s": phase_s,
+        "sample_ns": SAMPLE_NS,
         "marks_unix_ns": marks, "cpu_s": cpu, "loadavg": loads,
     }))
 
@@ -140,12 +146,16 @@ def run(binary, seconds, out):
 class Counted:
     """One subscription's count and stamp checks."""
 
+    # At most this many gaps kept, each (first missing stamp ns, samples missing).
+    KEEP_GAPS = 20_000
+
     def __init__(self, period_ns):
         self.period_ns = period_ns  # None: no fixed period (/diagnostics), order only
         self.count = 0
         self.first = self.last = None
-        self.gaps = self.missing = self.repeats = self.back = 0
-        self.gap_examples = []  # (wall unix s when it came, stamp s, samples missing)
+        self.missing = self.repeats = self.back = 0
+        self.gaps = []
+        self.per_second = {}  # wall second (unix) -> messages that came in it
 
     def take(self, data):
         # Every message here starts with a builtin_interfaces/Time (a Header's stamp, or
@@ -153,26 +163,28 @@ class Counted:
         sec, nanosec = struct.unpack_from("<iI", data, 4)
         t = sec * 1_000_000_000 + nanosec
         if self.last is None:
-            self.first = t
+            self.first = self.last = t
         else:
             step = t - self.last
             if step == 0:
                 self.repeats += 1
             elif step < 0:
                 self.back += 1
-            elif self.period_ns and step > self.period_ns * 3 // 2:
-                self.gaps += 1
-                lost = round(step / self.period_ns) - 1
-                self.missing += lost
-                if len(self.gap_examples) < 10:
-                    self.gap_examples.append((round(time.time(), 3), t / 1e9, lost))
-        self.last = max(t, self.last if self.last is not None else t)
+            else:
+                if self.period_ns and step > self.period_ns * 3 // 2:
+                    lost = round(step / self.period_ns) - 1
+                    self.missing += lost
+                    if len(self.gaps) < self.KEEP_GAPS:
+                        self.gaps.append((self.last + self.period_ns, lost))
+                self.last = t
         self.count += 1
+        second = int(time.time())
+        self.per_second[second] = self.per_second.get(second, 0) + 1
 
     def report(self):
-        return {"count": self.count, "first_ns": self.first, "last_ns": self.last, "gaps": self.gaps,
-                "missing": self.missing, "repeats": self.repeats, "back": self.back,
-                "gap_examples": self.gap_examples}
+        return {"count": self.count, "first_ns": self.first, "last_ns": self.last, "gap_count": len(self.gaps),
+                "missing": self.missing, "repeats": self.repeats, "back": self.back, "gaps": self.gaps,
+                "per_second": self.per_second}
 
 
 def sub(name, count, out):
@@ -192,44 +204,72 @@ def sub(name, count, out):
     # subscriber busy for a moment with its other subscriptions still has them all.
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
     counted = {}
+    subscriptions = []
     for channel, module, cls in CHANNELS:
         msg_type = getattr(importlib.import_module(module), cls)
         for k in range(count):
             c = Counted(None if channel == "/diagnostics" else SAMPLE_NS)
             counted[(channel, k)] = c
-            node.create_subscription(msg_type, topic(channel), c.take, qos, raw=True)
-    # FANOUT_EXECUTOR=single: rclpy's SingleThreadedExecutor instead of the (C++) events
-    # executor, which takes messages at several times its rate.
-    if os.environ.get("FANOUT_EXECUTOR") == "single":
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor()
-    else:
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    executor.add_node(node)
+            subscriptions.append((node.create_subscription(msg_type, topic(channel), c.take, qos, raw=True), c))
     ready = False
     started = time.time()
-    while not stop:
-        executor.spin_once(timeout_sec=0.1)
+
+    def check_ready():
+        nonlocal ready
         if not ready and all(c.count > 0 for c in counted.values()):
             (out / f"{name}.ready").write_text(str(time.time() - started))
             ready = True
+
+    mode = os.environ.get("FANOUT_TAKE", "poll")
+    if mode == "poll":
+        # Takes every waiting message of every subscription in turn, without an executor:
+        # a callback through rclpy's executors costs several times a bare take, and on this
+        # machine the subscribers, not the node, would be what is measured. Sleeps 1 ms when
+        # a round found nothing.
+        while not stop:
+            took = 0
+            for s, c in subscriptions:
+                while True:
+                    with s.handle:
+                        got = s.handle.take_message(s.msg_type, True)
+                    if got is None:
+                        break
+                    c.take(got[0])
+                    took += 1
+            check_ready()
+            if not took:
+                time.sleep(0.001)
+    else:
+        # FANOUT_TAKE=events or single: rclpy's (C++) events executor or its
+        # SingleThreadedExecutor, calling each subscription's callback.
+        if mode == "single":
+            from rclpy.executors import SingleThreadedExecutor
+            executor = SingleThreadedExecutor()
+        else:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        executor.add_node(node)
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+            check_ready()
+        executor.shutdown()
     (out / f"sub_{name}.json").write_text(json.dumps({
-        "name": name, "subs_per_channel": count, "cpu_s": cpu_s(os.getpid()),
+        "name": name, "subs_per_channel": count, "take": mode, "cpu_s": cpu_s(os.getpid()),
         "subscriptions": [{"channel": ch, "k": k, **c.report()} for (ch, k), c in counted.items()],
     }))
-    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
 
 
 def check(out):
+    import bisect
+
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     phases = json.loads((out / "phases.json").read_text())
     marks = phases["marks_unix_ns"]
-    names = ["baseline", "fanout", "stall", "after"]
+    names = ["baseline", "join", "fanout", "stall", "after"]
     bounds = {n: (marks[n], marks[nxt]) for n, nxt in zip(names, names[1:] + ["end"])}
     with open(out / "fanout.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -237,7 +277,7 @@ def check(out):
         logged_counts = {c.topic: summary.statistics.channel_message_counts.get(i, 0)
                          for i, c in summary.channels.items()}
         f.seek(0)
-        diagnostics = []  # (publish wall ns, values)
+        diagnostics = []  # (publish wall ns, values, status message, header stamp ns)
         for schema, channel, message, ros in reader.iter_decoded_messages(topics=["/diagnostics"]):
             values = {kv.key: kv.value for kv in ros.status[0].values}
             stamp = ros.header.stamp.sec * 1_000_000_000 + ros.header.stamp.nanosec
@@ -249,68 +289,154 @@ def check(out):
     steps = [b - a for a, b in zip(clock, clock[1:])]
 
     def logged_between(a, b):
-        import bisect
         return bisect.bisect_right(clock, b) - bisect.bisect_left(clock, a)
 
+    # Each phase's sim-time interval: the wall marks through the reports' (wall, sim time).
+    walls = [d[0] for d in diagnostics]
+    sims = [d[3] for d in diagnostics]
+
+    def sim_at(wall_ns):
+        i = min(max(bisect.bisect_left(walls, wall_ns), 1), len(walls) - 1)
+        w0, w1, s0, s1 = walls[i - 1], walls[i], sims[i - 1], sims[i]
+        return s0 + (s1 - s0) * (wall_ns - w0) / (w1 - w0)
+
+    sim_bounds = {n: (sim_at(a), sim_at(b)) for n, (a, b) in bounds.items()}
+
+    def counter(values, key):
+        return int(values[key])
+
     # Stepping rate per phase: sim time over wall time between the first and last report
-    # inside it (the first report a second in, so it covers none of the phase before).
+    # inside it (the first report a second in, so it covers none of the phase before); the
+    # counters' growth from the last report before the phase to its last one inside.
     rates = {}
     for n, (a, b) in bounds.items():
         inside = [d for d in diagnostics if a + 1_000_000_000 <= d[0] <= b]
+        before = [d for d in diagnostics if d[0] < a] or diagnostics[:1]
         if len(inside) < 2:
             rates[n] = None
             continue
-        sim = [float(d[1]["sim_time_s"]) for d in inside]
         rtf = [float(d[1]["real_time_factor"]) for d in inside]
         rates[n] = {
             "reports": len(inside),
-            "sim_over_wall": (sim[-1] - sim[0]) / ((inside[-1][0] - inside[0][0]) * 1e-9),
+            "sim_over_wall": (inside[-1][3] - inside[0][3]) / (inside[-1][0] - inside[0][0]),
             "real_time_factor": {"mean": sum(rtf) / len(rtf), "least": min(rtf), "most": max(rtf)},
-            "dropped_samples": [int(inside[0][1]["dropped_samples"]), int(inside[-1][1]["dropped_samples"])],
-            "publish_failures": [int(inside[0][1]["publish_failures"]), int(inside[-1][1]["publish_failures"])],
-            "warnings": sorted({d[2] for d in inside if not d[2].startswith("running at")}),
+            "dropped_samples": counter(inside[-1][1], "dropped_samples") - counter(before[-1][1], "dropped_samples"),
+            "publish_failures": counter(inside[-1][1], "publish_failures") - counter(before[-1][1], "publish_failures"),
+            "logged_samples": logged_between(*sim_bounds[n]),
+            "behind_warnings": sum(1 for d in inside if d[2].startswith("behind real time")),
         }
     base = rates["baseline"]["sim_over_wall"] if rates["baseline"] else None
     for n in names:
         if rates[n] and base:
             rates[n]["ratio_to_baseline"] = rates[n]["sim_over_wall"] / base
-    last = diagnostics[-1][1]
 
-    # Per subscription: what it got against what the node logged between its first and last.
+    period = phases["sample_ns"]
+
+    def lost_in(gaps, lo, hi):
+        """Samples of these gaps with stamps in [lo, hi)."""
+        total = 0
+        for start, n in gaps:
+            end = start + n * period
+            if end > lo and start < hi:
+                total += (min(end, hi) - max(start, lo) + period - 1) // period
+        return total
+
+    docs = {name: json.loads((out / f"sub_{name}.json").read_text()) for name in ("a", "b", "stall")}
+    # The latest stamp any subscription of a channel got: the subscribers were stopped together,
+    # so a subscription whose last message is older lost the samples in between too.
+    common_end = {}
+    for doc in docs.values():
+        for s in doc["subscriptions"]:
+            common_end[s["channel"]] = max(common_end.get(s["channel"], 0), s["last_ns"] or 0)
+    # Whole wall seconds of each phase, its first second left out (the phase before's tail).
+    seconds_of = {n: range(a // 1_000_000_000 + 1, b // 1_000_000_000) for n, (a, b) in bounds.items()}
+
+    # Per subscription: what it got against what the node logged from its first message to the
+    # channel's common end.
     subscribers = {}
-    for name in ("a", "b", "stall"):
-        doc = json.loads((out / f"sub_{name}.json").read_text())
+    missing_sets = {}  # (process, channel) -> stamps missing from its first subscription
+    for name, doc in docs.items():
         rows = []
         for s in doc["subscriptions"]:
             if s["channel"] == "/diagnostics":
-                want = sum(1 for d in diagnostics if s["first_ns"] <= d[3] <= s["last_ns"])
+                want = sum(1 for d in diagnostics if s["first_ns"] <= d[3] <= common_end["/diagnostics"])
             else:
-                want = logged_between(s["first_ns"], s["last_ns"])
-            rows.append({**s, "logged_in_its_span": want, "lost": want - s["count"] + s["repeats"]})
+                want = logged_between(s["first_ns"], common_end[s["channel"]])
+                if s["k"] == 0:
+                    tail = (common_end[s["channel"]] - s["last_ns"]) // period
+                    missing_sets[(name, s["channel"])] = {
+                        g + i * period for g, n in s["gaps"] + [[s["last_ns"] + period, tail]] for i in range(n)}
+            rows.append({**s, "logged_to_common_end": want, "lost": want - s["count"] + s["repeats"]})
         daq = [r for r in rows if r["channel"] != "/diagnostics"]
+        # Messages a DAQ subscription got per wall second, on average over the process's.
+        per_second = {}
+        for r in daq:
+            for second, k in r["per_second"].items():
+                per_second[int(second)] = per_second.get(int(second), 0) + k / len(daq)
+        delivered = {}
+        for n in names:
+            got = [per_second.get(t, 0) for t in seconds_of[n]]
+            if got and rates[n]:
+                sent = rates[n]["sim_over_wall"] * 1e9 / period  # samples the node made a second
+                delivered[n] = {"per_subscription_per_s": round(sum(got) / len(got), 1),
+                                "least_second": round(min(got), 1), "share_of_samples_made": round(sum(got) / len(got) / sent, 4)}
         subscribers[name] = {
             "subscriptions": len(rows), "subs_per_channel": doc["subs_per_channel"], "cpu_s": doc["cpu_s"],
             "received": sum(r["count"] for r in rows),
+            "logged_to_common_end": sum(r["logged_to_common_end"] for r in rows),
             "daq_received_least": min(r["count"] for r in daq), "daq_received_most": max(r["count"] for r in daq),
-            "lost_total": sum(r["lost"] for r in rows),
+            "lost": sum(r["lost"] for r in rows),
+            "lost_share": round(sum(r["lost"] for r in rows) / max(1, sum(r["logged_to_common_end"] for r in rows)), 4),
+            "lost_by_phase_per_subscription": {
+                n: round(sum(lost_in(r["gaps"], *sim_bounds[n]) for r in daq) / len(daq), 1) for n in names},
+            "delivered_by_phase": delivered,
             "subscriptions_with_loss": sum(1 for r in rows if r["lost"] > 0),
-            "gaps": sum(r["gaps"] for r in rows), "missing_by_stamps": sum(r["missing"] for r in rows),
+            "diagnostics_lost": sum(r["lost"] for r in rows if r["channel"] == "/diagnostics"),
+            "gaps": sum(r["gap_count"] for r in rows), "missing_by_stamps": sum(r["missing"] for r in rows),
             "repeats": sum(r["repeats"] for r in rows), "back": sum(r["back"] for r in rows),
-            "worst": sorted(rows, key=lambda r: -r["lost"])[:3],
+            "per_second": [round(per_second.get(t, 0), 1) for t in range(marks["join"] // 1_000_000_000,
+                                                                          marks["end"] // 1_000_000_000 + 1)],
         }
+    # A sample missing from every process's first subscription of its channel was, most likely,
+    # never sent (the node's writer refused it: a publish failure); one missing from some only
+    # was lost between the writer and those readers, or in a reader's history.
+    shared = {"missing_from_all_three": 0, "missing_from_some": 0}
+    for channel, _, _ in CHANNELS:
+        if channel == "/diagnostics":
+            continue
+        sets = [missing_sets[(n, channel)] for n in ("a", "b", "stall")]
+        every = set.intersection(*sets)
+        shared["missing_from_all_three"] += len(every)
+        shared["missing_from_some"] += len(set.union(*sets)) - len(every)
+    # The node's counters by wall second (a report's publish time), from the join to the end.
+    failures_per_s = {}
+    previous = 0
+    for d in diagnostics:
+        f = counter(d[1], "publish_failures")
+        failures_per_s[d[0] // 1_000_000_000] = failures_per_s.get(d[0] // 1_000_000_000, 0) + f - previous
+        previous = f
+    timeline = {
+        "first_second_unix": marks["join"] // 1_000_000_000,
+        "marks_s": {n: round((marks[n] - marks["join"]) * 1e-9, 1) for n in marks},
+        "publish_failures_per_s": [failures_per_s.get(t, 0) for t in range(marks["join"] // 1_000_000_000,
+                                                                           marks["end"] // 1_000_000_000 + 1)],
+    }
     wall = {n: (b - a) * 1e-9 for n, (a, b) in bounds.items()}
     cpu = phases["cpu_s"]
-    node_cpu = {n: (cpu[nxt]["node"] - cpu[n]["node"]) / wall[n]
+    node_cpu = {n: round((cpu[nxt]["node"] - cpu[n]["node"]) / wall[n], 3)
                 for n, nxt in zip(names, names[1:] + ["end"])}
+    last = diagnostics[-1][1]
     report = {
         "seconds": phases["seconds"], "subs_per_channel": phases["subs_per_channel"],
-        "stall_s": phases["stall_s"], "phase_wall_s": wall, "loadavg": phases["loadavg"],
+        "stall_s": phases["stall_s"], "sample_ns": period, "phase_wall_s": wall, "loadavg": phases["loadavg"],
         "rates": rates,
         "node_cpu_cores": node_cpu,
         "log": {"clock": logged_counts.get("/clock"), "diagnostics": logged_counts.get("/diagnostics"),
-                "clock_steps_not_one_period": sum(1 for s in steps if s != SAMPLE_NS)},
-        "diagnostics_last": {k: last[k] for k in ("dropped_samples", "publish_failures", "real_time_factor")},
+                "clock_steps_not_one_period": sum(1 for s in steps if s != period)},
+        "diagnostics_last": {k: last[k] for k in ("dropped_samples", "publish_failures")},
         "subscribers": subscribers,
+        "first_subscriptions_per_channel": shared,
+        "timeline": timeline,
     }
     text = json.dumps(report, indent=1)
     (out / "fanout.json").write_text(text)
