@@ -362,11 +362,12 @@ def check(out):
                 want = sum(1 for d in diagnostics if s["first_ns"] <= d[3] <= common_end["/diagnostics"])
             else:
                 want = logged_between(s["first_ns"], common_end[s["channel"]])
-                if s["k"] == 0:
-                    tail = (common_end[s["channel"]] - s["last_ns"]) // period
-                    missing_sets[(name, s["channel"])] = {
-                        g + i * period for g, n in s["gaps"] + [[s["last_ns"] + period, tail]] for i in range(n)}
+            # Its silence at the end (from its last message to the channel's common end) is a gap too.
+            tail = (common_end[s["channel"]] - s["last_ns"]) // period if s["channel"] != "/diagnostics" else 0
+            s["gaps"] = s["gaps"] + ([[s["last_ns"] + period, tail]] if tail > 0 else [])
             rows.append({**s, "logged_to_common_end": want, "lost": want - s["count"] + s["repeats"]})
+            if s["k"] == 0 and s["channel"] != "/diagnostics":
+                missing_sets[(name, s["channel"])] = {g + i * period for g, n in s["gaps"] for i in range(n)}
         daq = [r for r in rows if r["channel"] != "/diagnostics"]
         # Messages a DAQ subscription got per wall second, on average over the process's.
         per_second = {}
