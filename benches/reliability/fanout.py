@@ -128,14 +128,17 @@ def run(binary, seconds, out):
     mark("after", procs)
     time.sleep(phase_s)
     mark("end", procs)
-    # The subscribers first (each writes its counts), then the node.
+    # The node first: it publishes every sample it has made and stays up a moment for resends,
+    # so that every subscription that keeps up ends on the node's last sample. Then the
+    # subscribers, a second after (each writes its counts).
+    node_proc.send_signal(signal.SIGINT)
+    node_proc.wait(timeout=60)
+    assert node_proc.returncode == 0, (out / "node.stderr").read_text()
+    time.sleep(1.0)
     for name in ("a", "b", "stall"):
         procs[name].send_signal(signal.SIGINT)
     for name in ("a", "b", "stall"):
         assert procs[name].wait(timeout=60) == 0, (out / f"sub_{name}.stderr").read_text()
-    node_proc.send_signal(signal.SIGINT)
-    node_proc.wait(timeout=60)
-    assert node_proc.returncode == 0, (out / "node.stderr").read_text()
     (out / "phases.json").write_text(json.dumps({
         "seconds": seconds, "subs_per_channel": SUBS, "stall_s": stall_s, "phase_s": phase_s,
         "sample_ns": SAMPLE_NS,
@@ -342,17 +345,15 @@ def check(out):
         return total
 
     docs = {name: json.loads((out / f"sub_{name}.json").read_text()) for name in ("a", "b", "stall")}
-    # The latest stamp any subscription of a channel got: the subscribers were stopped together,
-    # so a subscription whose last message is older lost the samples in between too.
-    common_end = {}
-    for doc in docs.values():
-        for s in doc["subscriptions"]:
-            common_end[s["channel"]] = max(common_end.get(s["channel"], 0), s["last_ns"] or 0)
+    # The node's last sample and report: the node stopped first, so a subscription whose last
+    # message is older lost the samples in between too.
+    common_end = {channel: clock[-1] for channel, _, _ in CHANNELS}
+    common_end["/diagnostics"] = max(sims)
     # Whole wall seconds of each phase, its first second left out (the phase before's tail).
     seconds_of = {n: range(a // 1_000_000_000 + 1, b // 1_000_000_000) for n, (a, b) in bounds.items()}
 
     # Per subscription: what it got against what the node logged from its first message to the
-    # channel's common end.
+    # node's last.
     subscribers = {}
     missing_sets = {}  # (process, channel) -> stamps missing from its first subscription
     for name, doc in docs.items():
@@ -362,10 +363,10 @@ def check(out):
                 want = sum(1 for d in diagnostics if s["first_ns"] <= d[3] <= common_end["/diagnostics"])
             else:
                 want = logged_between(s["first_ns"], common_end[s["channel"]])
-            # Its silence at the end (from its last message to the channel's common end) is a gap too.
+            # Its silence at the end (from its last message to the node's last) is a gap too.
             tail = (common_end[s["channel"]] - s["last_ns"]) // period if s["channel"] != "/diagnostics" else 0
             s["gaps"] = s["gaps"] + ([[s["last_ns"] + period, tail]] if tail > 0 else [])
-            rows.append({**s, "logged_to_common_end": want, "lost": want - s["count"] + s["repeats"]})
+            rows.append({**s, "logged_to_the_end": want, "lost": want - s["count"] + s["repeats"]})
             if s["k"] == 0 and s["channel"] != "/diagnostics":
                 missing_sets[(name, s["channel"])] = {g + i * period for g, n in s["gaps"] for i in range(n)}
         daq = [r for r in rows if r["channel"] != "/diagnostics"]
@@ -384,10 +385,10 @@ def check(out):
         subscribers[name] = {
             "subscriptions": len(rows), "subs_per_channel": doc["subs_per_channel"], "cpu_s": doc["cpu_s"],
             "received": sum(r["count"] for r in rows),
-            "logged_to_common_end": sum(r["logged_to_common_end"] for r in rows),
+            "logged_to_the_end": sum(r["logged_to_the_end"] for r in rows),
             "daq_received_least": min(r["count"] for r in daq), "daq_received_most": max(r["count"] for r in daq),
             "lost": sum(r["lost"] for r in rows),
-            "lost_share": round(sum(r["lost"] for r in rows) / max(1, sum(r["logged_to_common_end"] for r in rows)), 4),
+            "lost_share": round(sum(r["lost"] for r in rows) / max(1, sum(r["logged_to_the_end"] for r in rows)), 4),
             "lost_by_phase_per_subscription": {
                 n: round(sum(lost_in(r["gaps"], *sim_bounds[n]) for r in daq) / len(daq), 1) for n in names},
             "delivered_by_phase": delivered,
