@@ -1,25 +1,30 @@
 """Fan-out (issue 16): the node on the surrogate tier paced to wall time, pinned to core 0
-(`taskset -c 0`), first alone (the baseline), then with two subscriber processes on core 1
-each holding SUBS subscriptions on every channel the node publishes at the DAQ rate and on
-/diagnostics, plus a third process with one subscription on each of them that is stopped
-(SIGSTOP) for STALL_S seconds half way and then continued. Every subscription counts its
-messages and checks the header stamps for gaps (a step of more than one DAQ period), repeats
-and steps back.
+(`taskset -c 0`), in five phases. Baseline: the node alone, no subscriber at all. Join: two
+subscriber processes on core 1 start, each holding SUBS subscriptions on every channel the node
+publishes at the DAQ rate and on /diagnostics, plus a third process with one subscription on
+each; the phase ends when every subscription has had a message. Fan-out. Stall: the third is
+stopped (SIGSTOP) for STALL_S seconds, then continued. After. Then the node is stopped (SIGINT;
+it publishes every sample it made) and, a second later, the subscribers. Every subscription
+counts its messages and checks the header stamps for gaps (a step of more than one DAQ
+period), repeats and steps back.
 
 Then, from the node's MCAP log (Foxglove's `mcap`): the simulation's stepping rate in each
 phase against the baseline (sim time over wall time between the /diagnostics reports, and the
 real-time factor they carry), the counters the node has for a subscriber that does not keep
-up (`dropped_samples`, `publish_failures`) in each phase, and per subscription what it got
-against what the node logged (= handed to DDS) between its first and last message. Reports
-one JSON document (OUT_DIR/fanout.json too).
+up (`dropped_samples`, `publish_failures`) in each phase and second by second, and per
+subscription what it got against what the node logged (= handed to DDS) from its first message
+to the node's last. Reports one JSON document (OUT_DIR/fanout.json too).
 
 Usage, as root (fanout.sh runs the first half in a private network namespace):
     bash benches/reliability/fanout.sh SHEARTWIN_BINARY SECONDS OUT_DIR
 which runs `fanout.py run BINARY SECONDS OUT_DIR` (.venv-ros) then `fanout.py check OUT_DIR`
-(.venv-mcap). SECONDS is the wall time of the four phases together (baseline, fan-out, stall,
-after); the issue's run is 120, 30 checks the script. FANOUT_SUBS (default 10): subscriptions
+(.venv-mcap). SECONDS is the wall time of the baseline, fan-out, stall and after phases together
+(the join takes what it takes); 30 checks the script. FANOUT_SUBS (default 10): subscriptions
 per channel in each of the two subscriber processes. FANOUT_STALL_S (default a quarter of
-SECONDS): how long the third one is stopped.
+SECONDS): how long the third one is stopped. FANOUT_SAMPLE_S: the DAQ period (default the
+scene's, 1 ms); a subscriber process here counts at most about 35 000 messages a second (on a core of its own), so 10
+subscriptions a channel want FANOUT_SAMPLE_S=0.01. FANOUT_TAKE: how subscribers take messages
+(`poll`, the default; `events` or `single`: through an rclpy executor).
 """
 
 import json
