@@ -239,7 +239,9 @@ pub fn run(
     let job_s = |job: &Job| match job {
         Job::Steady { .. } => args.warmup_s + args.window_s,
         Job::Step { seed_offset, .. } => {
-            spacing_s(&scene, args, start.as_ref(), *seed_offset) + args.warmup_s + args.after_step_s
+            spacing_s(&scene, args, start.as_ref(), *seed_offset)
+                + args.warmup_s
+                + args.after_step_s
         }
     };
     let total_s: f64 = jobs.iter().map(job_s).sum();

@@ -153,7 +153,10 @@ pub fn load_checkpoint(path: &Path) -> Result<Checkpoint, BridgeError> {
 /// A particle twin of `scene` from `checkpoint`'s beads and lid, at the scene's own speed and
 /// load rather than the ones the checkpoint was saved at: a prepared bed moved to another
 /// operating point.
-pub fn twin_at_scene_setpoints(scene: &Scene, checkpoint: &Checkpoint) -> Result<Twin, BridgeError> {
+pub fn twin_at_scene_setpoints(
+    scene: &Scene,
+    checkpoint: &Checkpoint,
+) -> Result<Twin, BridgeError> {
     let mut twin = Twin::from_checkpoint(scene, checkpoint)?;
     twin.set_speed(scene.drive.speed_m_s)?;
     twin.set_load(scene.drive.load_pa)?;

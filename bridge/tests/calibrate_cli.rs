@@ -73,7 +73,12 @@ fn a_calibration_from_a_prepared_bed_fits_and_runs_as_the_surrogate_tier() {
     assert!(provenance["cpu_budget_s"].as_f64().unwrap() > 0.0);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    assert!(report["fit"]["steps"].as_array().is_some_and(|s| !s.is_empty()), "{report}");
+    assert!(
+        report["fit"]["steps"]
+            .as_array()
+            .is_some_and(|s| !s.is_empty()),
+        "{report}"
+    );
 
     // The calibration runs as the surrogate tier of the scene it was made for.
     let o = sheartwin(&[
@@ -90,5 +95,9 @@ fn a_calibration_from_a_prepared_bed_fits_and_runs_as_the_surrogate_tier() {
         "0.05",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("on the surrogate tier"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("on the surrogate tier"),
+        "{}",
+        stderr(&o)
+    );
 }
