@@ -27,13 +27,22 @@ pub const TIER_TABLE_TOML: &str =
     include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/tiers.toml"));
 
 /// The committed calibrations, by file name under `scenes/calibrations/`.
-pub const CALIBRATIONS: &[(&str, &str)] = &[(
-    "small.json",
-    include_str!(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenes/calibrations/small.json"
-    )),
-)];
+pub const CALIBRATIONS: &[(&str, &str)] = &[
+    (
+        "small.json",
+        include_str!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenes/calibrations/small.json"
+        )),
+    ),
+    (
+        "paper.json",
+        include_str!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenes/calibrations/paper.json"
+        )),
+    ),
+];
 
 /// `--tier` on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
