@@ -8,6 +8,8 @@ repeats), the diagnostics per second of wall time (least, most), and the log: co
 Usage, as root (it runs itself in a private network namespace):
     bash benches/reliability/soak.sh SHEARTWIN_BINARY SECONDS OUT_DIR
 The lead's long run is SECONDS=3600; a short one (60 s) checks the script.
+With SOAK_MAX_LOG_DURATION=S the node splits its log every S seconds of sim time
+(`--max-log-duration`: soak_0.mcap, soak_1.mcap, ...) and each file is exported on its own.
 """
 
 import csv
@@ -40,8 +42,10 @@ def rss_bytes(pid):
     raise RuntimeError("no VmRSS")
 
 
+SPLIT_S = os.environ.get("SOAK_MAX_LOG_DURATION")
+split_args = ["--max-log-duration", SPLIT_S] if SPLIT_S else []
 node_proc = subprocess.Popen(
-    [BIN, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", "surrogate", "--mcap", str(LOG)],
+    [BIN, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", "surrogate", "--mcap", str(LOG)] + split_args,
     env=ENV, stdout=subprocess.DEVNULL, stderr=open(OUT / "node.stderr", "w"))
 rclpy.init()
 sub = rclpy.create_node("sheartwin_soak")
@@ -70,16 +74,20 @@ while time.monotonic() < end:
 node_proc.wait(timeout=30)
 rclpy.try_shutdown()
 
-export = subprocess.run([BIN, "export", str(LOG), "--csv", str(OUT / "csv")], capture_output=True, text=True)
-assert export.returncode == 0, export.stderr
-with open(OUT / "csv" / "clock.csv") as f:
-    logged = sum(1 for _ in csv.DictReader(f))
+logs = sorted(OUT.glob("soak_*.mcap"), key=lambda p: int(p.stem.split("_")[1])) if SPLIT_S else [LOG]
+logged = 0
+for k, log in enumerate(logs):
+    export = subprocess.run([BIN, "export", str(log), "--csv", str(OUT / f"csv{k}")], capture_output=True, text=True)
+    assert export.returncode == 0, (log, export.stderr)
+    with open(OUT / f"csv{k}" / "clock.csv") as f:
+        logged += sum(1 for _ in csv.DictReader(f))
 steps = [b - a for a, b in zip(clocks, clocks[1:])]
 settled = rss[len(rss) // 10:]
 hours = SECONDS / 3600
 window = [t for t in diagnostics_at if start + 1 <= t < start + SECONDS - 1]
 per_second = [sum(1 for t in window if s <= t - start < s + 1) for s in range(1, int(SECONDS) - 1)]
-size = LOG.stat().st_size
+sizes = [log.stat().st_size for log in logs]
+size = sum(sizes)
 # The series behind the summary, for figures the summary leaves out (memory at a given minute).
 (OUT / "series.json").write_text(json.dumps({"rss_bytes_per_s": rss, "diagnostics_per_s": per_second}))
 print(json.dumps({
@@ -93,5 +101,6 @@ print(json.dumps({
               "missing": sum(round(s / 1_000_000) - 1 for s in steps if s > 1_000_000)},
     "diagnostics_per_s": {"least": min(per_second, default=None), "most": max(per_second, default=None),
                           "windows": len(per_second), "windows_with_none": sum(1 for n in per_second if n == 0)},
-    "log": {"bytes": size, "bytes_per_hour": size / hours},
+    "log": {"bytes": size, "bytes_per_hour": size / hours, "files": len(logs),
+            "largest_file_bytes": max(sizes)},
 }, indent=1))
