@@ -42,28 +42,14 @@ SUBS = int(os.environ.get("FANOUT_SUBS", "10"))
 # (the node gets `--set measure.sample_s=...`): one sample a step of the header stamps.
 SAMPLE_S = os.environ.get("FANOUT_SAMPLE_S", "")
 SAMPLE_NS = round(float(SAMPLE_S or "0.001") * 1e9)
-NS = "/sheartwin"
-# Every channel the node publishes at the DAQ rate (msgs::channels::CHANNELS), and
-# /diagnostics (1 Hz of wall time). /rosout (events only, transient local) is left out.
-CHANNELS = [
-    ("trough/velocity", "geometry_msgs.msg", "TwistStamped"),
-    ("film/thickness", "sensor_msgs.msg", "Range"),
-    ("lid/load_cell", "geometry_msgs.msg", "WrenchStamped"),
-    ("bottom/normal_stress", "sensor_msgs.msg", "FluidPressure"),
-    ("bottom/shear_stress", "sensor_msgs.msg", "FluidPressure"),
-    ("lid/normal_stress", "sensor_msgs.msg", "FluidPressure"),
-    ("lid/shear_stress", "sensor_msgs.msg", "FluidPressure"),
-    ("section/lid_force", "geometry_msgs.msg", "WrenchStamped"),
-    ("section/bottom_force", "geometry_msgs.msg", "WrenchStamped"),
-    ("bulk/solid_fraction", "sensor_msgs.msg", "RelativeHumidity"),
-    ("bulk/granular_temperature", "sensor_msgs.msg", "Temperature"),
-    ("/clock", "rosgraph_msgs.msg", "Clock"),
-    ("/diagnostics", "diagnostic_msgs.msg", "DiagnosticArray"),
-]
+sys.path.insert(0, str(ROOT / "tests"))
+from channel_list import CHANNELS as TABLE, NS, absolute  # noqa: E402
 
+# Every channel the node publishes at the DAQ rate, and /diagnostics (1 Hz of wall time), as
+# (topic, message module, message class); /rosout (events only, transient local) is left out.
+CHANNELS = [(c["topic"], c["type"].rsplit("/", 1)[0].replace("/", "."), c["type"].rsplit("/", 1)[1])
+            for c in TABLE if c["direction"] == "publish" and c["rate"] in ("daq", "wall")]
 
-def topic(name):
-    return name if name.startswith("/") else f"{NS}/{name}"
 
 
 def cpu_s(pid):
@@ -218,7 +204,7 @@ def sub(name, count, out):
         for k in range(count):
             c = Counted(None if channel == "/diagnostics" else SAMPLE_NS)
             counted[(channel, k)] = c
-            subscriptions.append((node.create_subscription(msg_type, topic(channel), c.take, qos, raw=True), c))
+            subscriptions.append((node.create_subscription(msg_type, absolute(channel), c.take, qos, raw=True), c))
     ready = False
     started = time.time()
 

@@ -119,3 +119,42 @@ fn every_row_is_documented() {
         assert!(row.contains(c.meaning), "{row}");
     }
 }
+
+/// The Python scripts (tests/ros/probe.py, tests/mcap/check_logs.py, the reliability
+/// benchmarks) take topics and message types from `tests/channels.json`, so that they need
+/// no rclpy to know them; this keeps that file equal to the table. After a change to the
+/// table, `SHEARTWIN_WRITE_CHANNELS=1 cargo test -p sheartwin --test channel_table` rewrites it.
+#[test]
+fn the_python_scripts_channel_list_is_the_table() {
+    let rows: Vec<serde_json::Value> = CHANNELS
+        .iter()
+        .map(|c| {
+            serde_json::json!({
+                "topic": c.topic,
+                "type": c.type_name,
+                "direction": match c.direction {
+                    Direction::Publish => "publish",
+                    Direction::Subscribe => "subscribe",
+                },
+                "rate": match c.rate {
+                    Rate::Daq => "daq",
+                    Rate::WallHz(_) => "wall",
+                    Rate::Event => "event",
+                },
+            })
+        })
+        .collect();
+    let table = serde_json::json!({ "namespace": DEFAULT_NAMESPACE, "channels": rows });
+    let expected = serde_json::to_string_pretty(&table).unwrap() + "\n";
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/channels.json");
+    if std::env::var_os("SHEARTWIN_WRITE_CHANNELS").is_some() {
+        std::fs::write(&path, &expected).unwrap();
+    }
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        committed == expected,
+        "{} differs from msgs::channels::CHANNELS; rewrite it with \
+         SHEARTWIN_WRITE_CHANNELS=1 cargo test -p sheartwin --test channel_table",
+        path.display()
+    );
+}

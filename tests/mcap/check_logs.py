@@ -33,14 +33,10 @@ SCRATCH = Path(sys.argv[2])
 SCRATCH.mkdir(parents=True, exist_ok=True)
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = str(ROOT / "scenes" / "small.toml")
-NS = "/sheartwin"
-DAQ_TOPICS = [
-    "trough/velocity", "film/thickness", "lid/load_cell", "bottom/normal_stress",
-    "bottom/shear_stress", "lid/normal_stress", "lid/shear_stress", "section/lid_force",
-    "section/bottom_force", "bulk/solid_fraction", "bulk/granular_temperature",
-]
-ALL_TOPICS = [f"{NS}/{t}" for t in DAQ_TOPICS + ["setpoint/speed", "setpoint/load"]] + [
-    "/clock", "/diagnostics", "/rosout"]
+sys.path.insert(0, str(ROOT / "tests"))
+from channel_list import NS, TYPES  # noqa: E402
+
+ALL_TOPICS = list(TYPES)
 TRACE_COLUMNS = ["time_s", "trough_speed_m_s", "load_setpoint_pa", "film_thickness_m",
                  "lid_normal_force_n", "lid_shear_force_n", "bottom_normal_force_n",
                  "bottom_shear_force_n", "frictional_torque_n_m", "supporting_load_n"]

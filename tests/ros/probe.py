@@ -18,6 +18,8 @@ import math
 import sys
 import time
 
+from pathlib import Path
+
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -27,11 +29,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
 from std_srvs.srv import Trigger
 
-NS = "/sheartwin"
-DAQ_TOPICS = ["trough/velocity", "film/thickness", "lid/load_cell", "bottom/normal_stress",
-              "bottom/shear_stress", "lid/normal_stress", "lid/shear_stress", "section/lid_force",
-              "section/bottom_force", "bulk/solid_fraction", "bulk/granular_temperature"]
-OTHER_TOPICS = ["/clock", "/diagnostics", "/rosout"]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from channel_list import DAQ_TOPICS, NS, OTHER_TOPICS, TYPES  # noqa: E402
+
 
 
 def topic_names():
@@ -175,15 +175,7 @@ def wait_until(node, predicate, timeout_s):
 
 
 def message_type(name, full=""):
-    types = {"/clock": "rosgraph_msgs/msg/Clock", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray", "/rosout": "rcl_interfaces/msg/Log",
-             f"{NS}/trough/velocity": "geometry_msgs/msg/TwistStamped",
-             f"{NS}/film/thickness": "sensor_msgs/msg/Range",
-             f"{NS}/lid/load_cell": "geometry_msgs/msg/WrenchStamped",
-             f"{NS}/section/lid_force": "geometry_msgs/msg/WrenchStamped",
-             f"{NS}/section/bottom_force": "geometry_msgs/msg/WrenchStamped",
-             f"{NS}/bulk/solid_fraction": "sensor_msgs/msg/RelativeHumidity",
-             f"{NS}/bulk/granular_temperature": "sensor_msgs/msg/Temperature"}
-    full = full or types.get(name, "sensor_msgs/msg/FluidPressure")
+    full = full or TYPES.get(name, "sensor_msgs/msg/FluidPressure")
     pkg, _, cls = full.split("/")
     return getattr(importlib.import_module(pkg + ".msg"), cls)
 
