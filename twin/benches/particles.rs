@@ -2,19 +2,28 @@
 //! of several runs, per scene and thread count, with the time of each stage.
 //!
 //! `cargo bench -p sheartwin-twin --bench particles -- [--steps N] [--runs N]
-//!  [--scene FILE[:key=value;...]]... [--threads 1,2]`
-//! Without `--scene`: the paper scene and the reduced-effect scene.
+//!  [--scene FILE[:key=value;...]]... [--threads 1,2] [--state CHECKPOINT.json]`
+//! Without `--scene`: the paper scene and the reduced-effect scene. Each scene's bed is
+//! conditioned by `--steps` steps from its packing, or, with `--state`, restored from a
+//! particle checkpoint (e.g. the pre-sheared paper bed in `docs/`). Every timed run
+//! restores that bed and first takes [`SETTLE_STEPS`] untimed steps, which rebuild the
+//! warm-start memory a restore lacks.
 
 use std::time::Instant;
 
+use twin::engine::{CheckpointFile, Payload};
 use twin::scene::Override;
-use twin::{Scene, Twin};
+use twin::{Scene, Twin, TwinState};
+
+/// Steps after a restore before timing starts (see the module docs).
+const SETTLE_STEPS: u64 = 20;
 
 struct Options {
     steps: u64,
     runs: usize,
     scenes: Vec<String>,
     threads: Vec<usize>,
+    state: Option<String>,
 }
 
 fn options() -> Options {
@@ -23,6 +32,7 @@ fn options() -> Options {
         runs: 3,
         scenes: Vec::new(),
         threads: vec![1, 2],
+        state: None,
     };
     // `cargo bench` passes --bench; `cargo test --all-targets` does not: then run a quick
     // smoke check on the small scene instead of the benchmark.
@@ -38,6 +48,7 @@ fn options() -> Options {
             "--steps" => o.steps = args.next().and_then(|v| v.parse().ok()).expect("--steps N"),
             "--runs" => o.runs = args.next().and_then(|v| v.parse().ok()).expect("--runs N"),
             "--scene" => o.scenes.push(args.next().expect("--scene FILE")),
+            "--state" => o.state = Some(args.next().expect("--state CHECKPOINT.json")),
             "--threads" => {
                 o.threads = args
                     .next()
@@ -70,6 +81,16 @@ fn load(spec: &str) -> Scene {
         .unwrap()
 }
 
+fn checkpoint(path: &str) -> TwinState {
+    let path = format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let file: CheckpointFile = serde_json::from_str(&text).unwrap();
+    match file.into_checkpoint().payload {
+        Payload::Particles(state) => *state,
+        _ => panic!("{path}: not a particle checkpoint"),
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -92,15 +113,20 @@ fn main() {
         "solve",
         "detect",
         "sweeps",
-        "unconv",
+        "at_cap",
         "ovl_mean",
         "ovl_max"
     );
     for spec in &o.scenes {
         let scene = load(spec);
         // Condition the bed once so every run starts from the same sheared state.
-        let mut conditioned = Twin::new(&scene).unwrap();
-        conditioned.advance(o.steps);
+        let mut conditioned = match &o.state {
+            Some(path) => Twin::from_state(&scene, &checkpoint(path)).unwrap(),
+            None => Twin::new(&scene).unwrap(),
+        };
+        if o.state.is_none() {
+            conditioned.advance(o.steps);
+        }
         let start = conditioned.state();
         for &threads in &o.threads {
             let mut rates = Vec::new();
@@ -108,27 +134,35 @@ fn main() {
             for _ in 0..o.runs {
                 let mut twin = Twin::from_state(&scene, &start).unwrap();
                 twin.set_threads(threads).unwrap();
-                let rebuilds_before = twin.neighbour_rebuilds();
+                twin.advance(SETTLE_STEPS);
+                let before = (
+                    twin.neighbour_rebuilds(),
+                    *twin.stage_times(),
+                    twin.convergence(),
+                );
                 let t = Instant::now();
                 twin.advance(o.steps);
                 let wall = t.elapsed().as_secs_f64();
                 rates.push(twin.particle_count() as f64 * o.steps as f64 / wall);
-                last = Some((twin, rebuilds_before));
+                last = Some((twin, before));
             }
-            let (twin, rebuilds_before) = last.expect("at least one run");
+            let (twin, (rebuilds_before, times_before, convergence_before)) =
+                last.expect("at least one run");
             let rebuilds = twin.neighbour_rebuilds() - rebuilds_before;
             let rate = median(rates);
             let rtf = rate / twin.particle_count() as f64 * twin.step_s();
-            let times = twin.stage_times();
-            let total: f64 = times.stages().iter().map(|s| s.1).sum();
-            let share = |name: &str| {
-                times
-                    .stages()
-                    .iter()
-                    .find(|s| s.0 == name)
-                    .map_or(0.0, |s| s.1)
-                    / total
-            };
+            // Stage seconds and solver figures of the timed steps only.
+            let stages: Vec<(&str, f64)> = twin
+                .stage_times()
+                .stages()
+                .iter()
+                .zip(times_before.stages())
+                .map(|(after, before)| (after.0, after.1 - before.1))
+                .collect();
+            let total: f64 = stages.iter().map(|s| s.1).sum();
+            let share =
+                |name: &str| stages.iter().find(|s| s.0 == name).map_or(0.0, |s| s.1) / total;
+            let convergence = twin.convergence().since(&convergence_before).report();
             let summary = twin.summary();
             println!(
                 "{:<44} {:>3} {:>6} {:>13.3e} {:>10.3e} {:>6.1}% {:>6.1}% {:>7.1} {:>6.1}% {:>8.4}% {:>8.3}%",
@@ -139,8 +173,8 @@ fn main() {
                 rtf,
                 100.0 * share("solve"),
                 100.0 * share("detect"),
-                summary.solver.mean_sweeps,
-                100.0 * summary.solver.unconverged_fraction,
+                convergence.mean_sweeps,
+                100.0 * convergence.at_sweep_cap_fraction,
                 100.0 * summary.overlap.mean_fraction_of_d,
                 100.0 * summary.overlap.max_fraction_of_d
             );
@@ -155,10 +189,9 @@ fn main() {
                 summary.shear_stress_pa.top.mean,
                 1e3 * summary.film_thickness_m.mean
             );
-            let detail: Vec<String> = times
-                .stages()
+            let detail: Vec<String> = stages
                 .iter()
-                .map(|(n, s)| format!("{n} {:.1}", s / times.steps as f64 * 1e6))
+                .map(|(n, s)| format!("{n} {:.1}", s / o.steps as f64 * 1e6))
                 .collect();
             println!("    us per step: {}", detail.join(", "));
             println!(

@@ -53,13 +53,17 @@ fn one_and_two_threads_give_identical_results() {
 }
 
 #[test]
-fn the_paper_scene_is_identical_on_one_and_two_threads() {
-    // Big enough for the parallel sweeps (thousands of contacts per step).
+fn the_paper_scene_is_identical_on_one_two_and_three_threads() {
+    // Big enough for the parallel solve (thousands of contacts per step); three threads
+    // split each parity's slabs unevenly.
     let (state1, summary1) = run(1, "paper.toml", &[], 300);
     let (state2, summary2) = run(2, "paper.toml", &[], 300);
+    let (state3, summary3) = run(3, "paper.toml", &[], 300);
     assert!(summary1["solver"]["contacts_per_bead"].as_f64().unwrap() * 5315.0 > 4000.0);
     assert_eq!(state1, state2, "bead states differ between 1 and 2 threads");
     assert_eq!(summary1, summary2);
+    assert_eq!(state1, state3, "bead states differ between 1 and 3 threads");
+    assert_eq!(summary1, summary3);
 }
 
 #[test]

@@ -7,12 +7,13 @@
 //! ([`crate::geometry::NeighbourList::check_slab_rule`], checked at every rebuild, in
 //! release builds too). So the contacts of two slabs of equal parity touch disjoint sets
 //! of beads, and a pass over the even slabs (then the odd ones) may run them on different
-//! threads. The inertial lid's contacts share one body and run alone, on the calling
-//! thread, after both parities.
+//! threads. The inertial lid's contacts share one body and run alone, on one thread (the
+//! calling thread, or member 0 of a team while the others wait), after both parities.
 //!
 //! The checks here are the cheap ones that keep the rule's premises true for each pass:
 //! the solver is given exactly the beads its contacts were detected for, and every pass
-//! over slabs sees a slab count the rule allows.
+//! over slabs (every solve, for a team, whose slab count is fixed within it) sees a slab
+//! count the rule allows.
 
 use glam::DVec3;
 
@@ -29,8 +30,8 @@ pub(super) struct BodyPtr {
 
 // SAFETY: a `BodyPtr` is shared between the threads of one pass over slabs of one parity;
 // by the slab rule (module doc) those threads dereference disjoint bead indices, so no
-// element is reached from two threads at once, and the pass ends (rayon joins) before
-// the next pass or any safe access to the slices.
+// element is reached from two threads at once, and the pass ends (rayon joins, or the
+// team's threads meet at its barrier) before the next pass or any safe access to the slices.
 unsafe impl Send for BodyPtr {}
 // SAFETY: as for `Send`: shared references to a `BodyPtr` only hand out the pointers,
 // whose targets the slab rule keeps disjoint between threads.
@@ -77,7 +78,7 @@ impl BodyPtr {
     }
 }
 
-/// Once per pass over slabs, in release builds too: a slab count other than 1 or even
+/// Once per pass over slabs (per solve, for a team), in release builds too: a slab count other than 1 or even
 /// would put the neighbouring slabs `0` and `K - 1` in one parity.
 #[inline]
 pub(super) fn check_parity_rule(slabs: usize) {

@@ -26,7 +26,9 @@
 //! **Order and parallelism.** Contacts are grouped by slab (see
 //! [`crate::geometry::Slabs`]); even slabs are swept in parallel, then odd slabs, then the
 //! contacts with the inertial lid (one shared body) in sequence ([`bodies`] states the rule
-//! that makes this race-free and where it is checked). The order never depends on the
+//! that makes this race-free and where it is checked). On more than one thread the whole
+//! solve is one parallel region whose threads share out the slabs of each parity by index
+//! and meet at a barrier between passes ([`passes`]). The order never depends on the
 //! thread count, so results are bit-identical for any number of threads.
 //!
 //! **Overlap.** Remaining overlaps (from multi-contact sweeps that did not fully converge)
@@ -35,6 +37,7 @@
 
 mod bodies;
 mod constraints;
+mod passes;
 mod projection;
 mod record;
 mod restitution;
@@ -53,6 +56,8 @@ use crate::scene::FrictionLaw;
 use super::{Lid, Material};
 use bodies::BodyPtr;
 use constraints::{Kernel, SlabContacts, WallContact};
+use passes::Passes;
+use sweeps::Epochs;
 use warm::Warm;
 
 /// Solver settings for one step.
@@ -103,8 +108,7 @@ pub struct ContactSolver {
     /// Active-set bookkeeping: a contact is revisited only while one of its bodies
     /// changed in the previous sweep or earlier in this one.
     stamps: Vec<u64>,
-    lid_stamp: u64,
-    epoch: u64,
+    epochs: Epochs,
     /// Per bead and wall: warm-start impulses of resting wall contacts.
     warm_walls: Vec<[Warm; 4]>,
     warm_walls_written: Vec<(u32, crate::geometry::Wall)>,
@@ -154,6 +158,9 @@ impl ContactSolver {
     /// stop any contact from approaching. For one contact this is exactly the paper's
     /// operator; for simultaneous contacts it does not create energy, as restitution
     /// targets on the velocities can. Returns (sweeps, converged).
+    ///
+    /// With more than one thread in the current pool and enough contacts, the whole solve
+    /// runs as one parallel region ([`passes::Team`]); otherwise on the calling thread.
     pub fn solve(
         &mut self,
         material: &Material,
@@ -166,88 +173,34 @@ impl ContactSolver {
         self.stamps.resize(velocity.len(), 0);
         let bodies = BodyPtr::for_solve(velocity, spin, &mut self.stamps, self.beads);
         let spin_on = settings.spin();
-        if settings.warm_start > 0.0 {
-            let parallel = self.parallel();
-            self.by_parity(
+        let threads = rayon::current_num_threads();
+        let (result, epochs) = if threads > 1 && self.parallel() {
+            let team = passes::Team::new(threads, &mut self.slabs, &mut self.lid, lid);
+            let start = self.epochs;
+            let mut by_member = rayon::broadcast(|ctx| {
+                let mut epochs = start;
+                let mut member = team.member(ctx.index());
+                let result =
+                    solve_phases(&mut member, &mut epochs, &kernel, settings, bodies, spin_on);
+                (result, epochs)
+            });
+            // Every member took the same decisions; member 0 ran the lid's contacts, so
+            // its lid stamp is the one to keep.
+            debug_assert!(by_member.iter().all(|m| m.0 == by_member[0].0));
+            by_member.swap_remove(0)
+        } else {
+            let mut passes = passes::Serial {
+                slabs: &mut self.slabs,
+                lid_contacts: &mut self.lid,
                 lid,
-                parallel,
-                |slab| warm::warm_slab(slab, &kernel, bodies, spin_on),
-                |contacts, lid| warm::warm_lid(contacts, &kernel, bodies, lid, spin_on),
-            );
-        }
-        let result = self.solve_phases(&kernel, settings, bodies, lid, spin_on);
+            };
+            let mut epochs = self.epochs;
+            let result = solve_phases(&mut passes, &mut epochs, &kernel, settings, bodies, spin_on);
+            (result, epochs)
+        };
+        self.epochs = epochs;
         self.remember();
         result
-    }
-
-    fn solve_phases(
-        &mut self,
-        kernel: &Kernel,
-        settings: &SolverSettings,
-        bodies: BodyPtr,
-        lid: &mut Option<Lid>,
-        spin_on: bool,
-    ) -> (u32, bool) {
-        let kernel = *kernel;
-        let (compression, ok) = self.sweeps(&kernel, settings, bodies, lid, spin_on, true);
-        let parallel = self.parallel();
-        let epoch = self.epoch;
-        let mut lid_stamp = self.lid_stamp;
-        let rebound = self.by_parity(
-            lid,
-            parallel,
-            |slab| restitution::restitute_slab(slab, &kernel, bodies, epoch),
-            |contacts, lid| {
-                restitution::restitute_lid(contacts, &kernel, bodies, lid, epoch, &mut lid_stamp)
-            },
-        );
-        self.lid_stamp = lid_stamp;
-        if rebound.1 == 0.0 {
-            return (compression, ok);
-        }
-        // Only contacts near a rebound need more sweeps.
-        let (restitution, ok2) = self.sweeps(&kernel, settings, bodies, lid, spin_on, false);
-        (compression + restitution, ok && ok2)
-    }
-
-    /// Runs `per_slab` on the even slabs in parallel, then on the odd slabs, then
-    /// `on_lid` on the inertial lid's contacts; returns the largest (change, impulse).
-    /// Each call returns (largest impulse change, contacts it acted on). Slabs of one
-    /// parity share no bead, so running them in parallel or one after the other gives the
-    /// same numbers; small amounts of work run in the calling thread, where waking the
-    /// pool would cost more than it saves.
-    fn by_parity(
-        &mut self,
-        lid: &mut Option<Lid>,
-        parallel: bool,
-        per_slab: impl Fn(&mut SlabContacts) -> (f64, f64) + Sync,
-        on_lid: impl FnOnce(&mut [WallContact], &mut Lid) -> (f64, f64),
-    ) -> (f64, f64) {
-        bodies::check_parity_rule(self.slabs.len());
-        let join = |a: (f64, f64), b: (f64, f64)| (a.0.max(b.0), a.1 + b.1);
-        let mut total = (0.0, 0.0);
-        for parity in 0..2usize.min(self.slabs.len()) {
-            let part = if parallel {
-                self.slabs
-                    .par_iter_mut()
-                    .enumerate()
-                    .filter(|(s, _)| s % 2 == parity)
-                    .map(|(_, slab)| per_slab(slab))
-                    .reduce(|| (0.0, 0.0), join)
-            } else {
-                self.slabs
-                    .iter_mut()
-                    .enumerate()
-                    .filter(|(s, _)| s % 2 == parity)
-                    .map(|(_, slab)| per_slab(slab))
-                    .fold((0.0, 0.0), join)
-            };
-            total = join(total, part);
-        }
-        if let Some(lid) = lid.as_mut().filter(|l| l.is_inertial()) {
-            total = join(total, on_lid(&mut self.lid, lid));
-        }
-        total
     }
 
     /// Sums what the solved contacts did (impulses, work, dissipation), slab by slab in a
@@ -352,6 +305,38 @@ impl ContactSolver {
                 .map(|s| s.pairs.len() + s.walls.len())
                 .sum::<usize>()
     }
+}
+
+/// The phases of one solve (warm start, compression, restitution) as passes over the
+/// slabs; the same sequence on the calling thread or on every member of a team.
+fn solve_phases(
+    passes: &mut impl Passes,
+    epochs: &mut Epochs,
+    kernel: &Kernel,
+    settings: &SolverSettings,
+    bodies: BodyPtr,
+    spin_on: bool,
+) -> (u32, bool) {
+    if settings.warm_start > 0.0 {
+        passes.by_parity(
+            |slab| warm::warm_slab(slab, kernel, bodies, spin_on),
+            |contacts, lid| warm::warm_lid(contacts, kernel, bodies, lid, spin_on),
+        );
+    }
+    let (compression, ok) = sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, true);
+    let epoch = epochs.epoch;
+    let lid_stamp = &mut epochs.lid_stamp;
+    let rebound = passes.by_parity(
+        |slab| restitution::restitute_slab(slab, kernel, bodies, epoch),
+        |contacts, lid| restitution::restitute_lid(contacts, kernel, bodies, lid, epoch, lid_stamp),
+    );
+    if rebound.1 == 0.0 {
+        return (compression, ok);
+    }
+    // Only contacts near a rebound need more sweeps.
+    let (restitution, ok2) =
+        sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, false);
+    (compression + restitution, ok && ok2)
 }
 
 /// Small fixtures for the solver's unit tests.

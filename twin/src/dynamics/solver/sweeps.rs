@@ -9,7 +9,8 @@ use crate::geometry::wall_velocity;
 
 use super::bodies::BodyPtr;
 use super::constraints::{coulomb, pair_tangents, slip_target, Kernel, SlabContacts, WallContact};
-use super::{ContactSolver, SolverSettings, PARALLEL_MIN_CONTACTS};
+use super::passes::Passes;
+use super::SolverSettings;
 
 /// Which contacts a sweep visits.
 #[derive(Clone, Copy)]
@@ -30,50 +31,49 @@ impl Sweep {
     }
 }
 
-impl ContactSolver {
-    /// Gauss-Seidel sweeps until no impulse changes by more than the tolerance (a
-    /// velocity) times a bead's mass, or out of sweeps.
-    pub(super) fn sweeps(
-        &mut self,
-        kernel: &Kernel,
-        settings: &SolverSettings,
-        bodies: BodyPtr,
-        lid: &mut Option<Lid>,
-        spin_on: bool,
-        visit_all_first: bool,
-    ) -> (u32, bool) {
-        let threshold = settings.tolerance_m_s * kernel.mass_n_wall;
-        let mut visits = self.contact_count() as f64;
-        for sweep in 1..=settings.iterations {
-            self.epoch += 1;
-            let pass = Sweep {
-                epoch: self.epoch,
-                all: sweep == 1 && visit_all_first,
-                threshold,
-            };
-            let mut lid_stamp = self.lid_stamp;
-            let (change, visited) = self.by_parity(
-                lid,
-                visits >= PARALLEL_MIN_CONTACTS as f64,
-                |slab| {
-                    if spin_on {
-                        sweep_slab::<true>(slab, kernel, bodies, pass)
-                    } else {
-                        sweep_slab::<false>(slab, kernel, bodies, pass)
-                    }
-                },
-                |contacts, lid| {
-                    sweep_lid(contacts, kernel, bodies, lid, spin_on, pass, &mut lid_stamp)
-                },
-            );
-            self.lid_stamp = lid_stamp;
-            visits = visited;
-            if change <= threshold {
-                return (sweep, true);
-            }
+/// Sweep counters carried from step to step: the sweep number (`epoch`) of the active set
+/// and the last sweep that changed the inertial lid.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Epochs {
+    pub epoch: u64,
+    pub lid_stamp: u64,
+}
+
+/// Gauss-Seidel sweeps until no impulse changes by more than the tolerance (a velocity)
+/// times a bead's mass, or out of sweeps; returns (sweeps, converged).
+pub(super) fn sweeps(
+    passes: &mut impl Passes,
+    epochs: &mut Epochs,
+    kernel: &Kernel,
+    settings: &SolverSettings,
+    bodies: BodyPtr,
+    spin_on: bool,
+    visit_all_first: bool,
+) -> (u32, bool) {
+    let threshold = settings.tolerance_m_s * kernel.mass_n_wall;
+    for sweep in 1..=settings.iterations {
+        epochs.epoch += 1;
+        let pass = Sweep {
+            epoch: epochs.epoch,
+            all: sweep == 1 && visit_all_first,
+            threshold,
+        };
+        let lid_stamp = &mut epochs.lid_stamp;
+        let (change, _) = passes.by_parity(
+            |slab| {
+                if spin_on {
+                    sweep_slab::<true>(slab, kernel, bodies, pass)
+                } else {
+                    sweep_slab::<false>(slab, kernel, bodies, pass)
+                }
+            },
+            |contacts, lid| sweep_lid(contacts, kernel, bodies, lid, spin_on, pass, lid_stamp),
+        );
+        if change <= threshold {
+            return (sweep, true);
         }
-        (settings.iterations, false)
     }
+    (settings.iterations, false)
 }
 
 /// One sweep over a slab's contacts; returns (largest impulse change, contacts visited).
@@ -211,8 +211,8 @@ pub(super) fn sweep_wall<const SPIN: bool>(
     (change, c.lambda)
 }
 
-/// One sweep over the inertial lid's contacts, in order (they share the lid), on the
-/// calling thread.
+/// One sweep over the inertial lid's contacts, in order (they share the lid), on one
+/// thread.
 pub(super) fn sweep_lid(
     contacts: &mut [WallContact],
     k: &Kernel,
