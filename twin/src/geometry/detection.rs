@@ -85,49 +85,69 @@ impl DetectInput<'_> {
     /// slab's pair order.
     #[inline]
     pub fn pairs(&self, s: usize, mut each: impl FnMut(PairCandidate)) {
+        /// Pairs screened at a time: their buffers stay in the first-level cache.
+        const CHUNK: usize = 256;
         let diameter = 2.0 * self.radius_m;
         // No gap wider than the reach can close within the step, so farther pairs are
         // skipped before any square root.
         let reach2 = (diameter + self.reach_m()).powi(2);
-        for (pair, &(i, j)) in self.neighbours.pairs[s].iter().enumerate() {
-            let (iu, ju) = (i as usize, j as usize);
-            let d = self
-                .geometry
-                .separation(self.position[iu], self.position[ju]);
-            let d2 = d.length_squared();
-            if d2 >= reach2 {
-                continue;
+        let mut near = [0u32; CHUNK];
+        let mut near_d = [DVec3::ZERO; CHUNK];
+        for (c, chunk) in self.neighbours.pairs[s].chunks(CHUNK).enumerate() {
+            // Which pairs are within reach is close to random, so a branch on it would be
+            // mispredicted often: screen a chunk without one, then work on the near ones.
+            let mut n = 0;
+            for (k, &(i, j)) in chunk.iter().enumerate() {
+                let d = self
+                    .geometry
+                    .separation(self.position[i as usize], self.position[j as usize]);
+                near[n] = k as u32;
+                near_d[n] = d;
+                n += usize::from(d.length_squared() < reach2);
             }
-            let distance = d2.sqrt();
-            let gap = distance - diameter;
-            let n = d / distance;
-            let u0 = if self.spin_on {
-                pair_velocity(
-                    self.velocity[iu],
-                    self.velocity[ju],
-                    self.spin[iu],
-                    self.spin[ju],
-                    n,
-                    self.radius_m,
-                )
-            } else {
-                self.velocity[ju] - self.velocity[iu]
-            };
-            let vn = u0.dot(n);
-            if gap >= (-vn).max(0.0) * self.step_s + self.margin_m {
-                continue;
+            for (&k, &d) in near[..n].iter().zip(&near_d[..n]) {
+                let (i, j) = chunk[k as usize];
+                if let Some(candidate) = self.pair((c * CHUNK) as u32 + k, i, j, d, diameter) {
+                    each(candidate);
+                }
             }
-            each(PairCandidate {
-                i,
-                j,
-                pair: pair as u32,
-                n,
-                distance_m: distance,
-                gap_m: gap,
-                u0,
-                vn_m_s: vn,
-            });
         }
+    }
+
+    /// The candidate of a pair within reach, separation `d` from i to j, unless its gap
+    /// cannot close within the step.
+    #[inline(always)]
+    fn pair(&self, pair: u32, i: u32, j: u32, d: DVec3, diameter: f64) -> Option<PairCandidate> {
+        let (iu, ju) = (i as usize, j as usize);
+        let distance = d.length_squared().sqrt();
+        let gap = distance - diameter;
+        let n = d / distance;
+        let u0 = if self.spin_on {
+            pair_velocity(
+                self.velocity[iu],
+                self.velocity[ju],
+                self.spin[iu],
+                self.spin[ju],
+                n,
+                self.radius_m,
+            )
+        } else {
+            self.velocity[ju] - self.velocity[iu]
+        };
+        let vn = u0.dot(n);
+        if gap >= (-vn).max(0.0) * self.step_s + self.margin_m {
+            return None;
+        }
+        Some(PairCandidate {
+            i,
+            j,
+            pair,
+            n,
+            distance_m: distance,
+            gap_m: gap,
+            u0,
+            vn_m_s: vn,
+        })
     }
 
     /// Calls `each` for every bead of slab `s` that may touch a wall within the step
