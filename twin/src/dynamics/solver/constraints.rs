@@ -64,6 +64,10 @@ pub(super) struct SlabContacts {
     /// Pairs whose warm entry was written last step (cleared before the next write).
     pub warm_written: Vec<u32>,
     pub pairs: Vec<PairContact>,
+    /// The beads of each pair contact (`pairs[k]`'s i and j), kept apart so that a sweep's
+    /// test of which contacts to visit reads 8 bytes a contact, not a whole record: later
+    /// sweeps visit a fraction of the contacts. Filled with `pairs` by [`Self::push_pair`].
+    pub ends: Vec<[u32; 2]>,
     pub walls: Vec<WallContact>,
     /// Contacts with the inertial lid, gathered into one list for the sequential sweep.
     pub lid: Vec<WallContact>,
@@ -80,11 +84,13 @@ impl SlabContacts {
         warm_walls: &[[Warm; 4]],
     ) {
         self.pairs.clear();
+        self.ends.clear();
         self.walls.clear();
         self.lid.clear();
-        let (warm, pairs) = (&self.warm, &mut self.pairs);
+        let (warm, pairs, ends) = (&self.warm, &mut self.pairs, &mut self.ends);
         input.pairs(s, |c| {
-            pairs.push(PairContact::new(&c, set, warm[c.pair as usize]))
+            ends.push([c.i, c.j]);
+            pairs.push(PairContact::new(&c, set, warm[c.pair as usize]));
         });
         let (walls, lid) = (&mut self.walls, &mut self.lid);
         input.walls(s, |c| {
@@ -99,6 +105,14 @@ impl SlabContacts {
                 warm_walls[c.bead as usize][c.wall as usize],
             ));
         });
+    }
+}
+
+impl SlabContacts {
+    /// Adds a pair contact (and its ends).
+    pub fn push_pair(&mut self, c: PairContact) {
+        self.ends.push([c.i, c.j]);
+        self.pairs.push(c);
     }
 }
 

@@ -281,7 +281,7 @@ mod tests {
                 let mut slab = SlabContacts::default();
                 let mut c = super::super::testing::pair(0, 1, glam::DVec3::X);
                 c.lambda = s as f64;
-                slab.pairs.push(c);
+                slab.push_pair(c);
                 slab
             })
             .collect()
@@ -323,7 +323,7 @@ mod tests {
         let mut slabs = slabs(8);
         for _ in 0..8 {
             let c = slabs[6].pairs[0];
-            slabs[6].pairs.push(c);
+            slabs[6].push_pair(c);
         }
         assert_eq!(shares(&slabs, 0, 2), vec![0, 3, 4]);
         // Equal slabs split evenly; more members than slabs leave some without.

@@ -146,7 +146,7 @@ mod tests {
         bodies.position[1] = DVec3::new(10e-3 - (d - 0.2e-3) + 1e-5, 2e-3, 2e-3);
         bodies.position[2] = DVec3::new(5e-3, m.radius_m - 2e-5, 2e-3);
         let mut slab = SlabContacts::default();
-        slab.pairs.push(pair(0, 1, DVec3::X));
+        slab.push_pair(pair(0, 1, DVec3::X));
         slab.walls.push(wall(2, Wall::Floor));
         let g = geometry();
         let stats = project_slab(&slab, &g, &m, &s, bodies.ptr(), 4e-3);

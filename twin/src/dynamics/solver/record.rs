@@ -322,7 +322,7 @@ mod tests {
         c.u0 = v0[1] - v0[0];
         c.lambda = (1.0 + e) * m.mass_kg;
         let mut slab = SlabContacts::default();
-        slab.pairs.push(c);
+        slab.push_pair(c);
         let k = super::super::Kernel::new(&m, &super::super::testing::settings());
         let r = record_slab(&slab, &k, &v1, &spin, false);
         let lost = 0.5 * m.mass_kg * 2.0 * (1.0 - e * e);
@@ -375,7 +375,7 @@ mod tests {
         let spin = [DVec3::ZERO; 2];
         let record = |c: &PairContact, v: &[DVec3; 2]| {
             let mut slab = SlabContacts::default();
-            slab.pairs.push(*c);
+            slab.push_pair(*c);
             record_slab(&slab, &k, v, &spin, true).residual.unwrap()
         };
         // A loaded resting contact at its target, no slip: every condition holds.
@@ -424,7 +424,7 @@ mod tests {
         per_axis.friction_law = crate::scene::FrictionLaw::PerAxis;
         let k = super::super::Kernel::new(&m, &per_axis);
         let mut slab = SlabContacts::default();
-        slab.pairs.push(c);
+        slab.push_pair(c);
         assert_eq!(
             record_slab(&slab, &k, &v, &spin, true)
                 .residual

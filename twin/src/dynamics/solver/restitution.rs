@@ -114,7 +114,7 @@ mod tests {
         let mut slab = SlabContacts::default();
         let mut c = pair(0, 1, DVec3::X);
         c.impact = true;
-        slab.pairs.push(c);
+        slab.push_pair(c);
         let pass = Sweep {
             epoch: 1,
             all: true,

@@ -85,25 +85,31 @@ pub(super) fn sweep_slab<const SPIN: bool>(
 ) -> (f64, f64) {
     let mut change = 0.0f64;
     let mut visits = 0.0f64;
-    for c in &mut slab.pairs {
+    assert_eq!(
+        slab.ends.len(),
+        slab.pairs.len(),
+        "pair contacts and their ends"
+    );
+    for (index, &[i, j]) in slab.ends.iter().enumerate() {
         // SAFETY: slab rule (`bodies`): i != j, both below the detected bead count, and no
         // other thread touches this slab's beads during this parity pass.
         let (si, sj) = unsafe {
             (
-                &mut *bodies.stamp.add(c.i as usize),
-                &mut *bodies.stamp.add(c.j as usize),
+                &mut *bodies.stamp.add(i as usize),
+                &mut *bodies.stamp.add(j as usize),
             )
         };
         if !pass.visits((*si).max(*sj)) {
             continue;
         }
+        let c = &mut slab.pairs[index];
         // SAFETY: as above, for velocities and spins.
         let (vi, vj, wi, wj) = unsafe {
             (
-                &mut *bodies.velocity.add(c.i as usize),
-                &mut *bodies.velocity.add(c.j as usize),
-                &mut *bodies.spin.add(c.i as usize),
-                &mut *bodies.spin.add(c.j as usize),
+                &mut *bodies.velocity.add(i as usize),
+                &mut *bodies.velocity.add(j as usize),
+                &mut *bodies.spin.add(i as usize),
+                &mut *bodies.spin.add(j as usize),
             )
         };
         let n = c.n;
@@ -284,7 +290,7 @@ mod tests {
         bodies.velocity[1] = DVec3::new(-1.0, 0.0, 0.0);
         let before = bodies.velocity[0] + bodies.velocity[1];
         let mut slab = SlabContacts::default();
-        slab.pairs.push(pair(0, 1, DVec3::X));
+        slab.push_pair(pair(0, 1, DVec3::X));
         let (change, visits) = sweep_slab::<true>(&mut slab, &k, bodies.ptr(), first_sweep());
         assert_eq!(visits, 1.0);
         let c = slab.pairs[0];
@@ -356,8 +362,8 @@ mod tests {
         let mut bodies = Bodies::at_rest(4);
         bodies.stamp = vec![5, 5, 1, 1];
         let mut slab = SlabContacts::default();
-        slab.pairs.push(pair(0, 1, DVec3::X));
-        slab.pairs.push(pair(2, 3, DVec3::X));
+        slab.push_pair(pair(0, 1, DVec3::X));
+        slab.push_pair(pair(2, 3, DVec3::X));
         let pass = Sweep {
             epoch: 6,
             all: false,

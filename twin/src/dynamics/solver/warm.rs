@@ -169,7 +169,7 @@ mod tests {
         let mut pair = super::super::testing::pair(0, 1, DVec3::X);
         pair.lambda = 1e-8;
         pair.friction = DVec3::new(0.0, 2e-9, 0.0);
-        slab.pairs.push(pair);
+        slab.push_pair(pair);
         warm_slab(&mut slab, &k, bodies.ptr(), true);
         let momentum = bodies.velocity[0] + bodies.velocity[1];
         assert!(momentum.length() < 1e-20);
