@@ -108,8 +108,9 @@ impl SlabContacts {
     }
 }
 
+#[cfg(test)]
 impl SlabContacts {
-    /// Adds a pair contact (and its ends).
+    /// Adds a pair contact and its ends, as detection does (for the unit tests' slabs).
     pub fn push_pair(&mut self, c: PairContact) {
         self.ends.push([c.i, c.j]);
         self.pairs.push(c);
