@@ -14,6 +14,11 @@ fn run(
     let s = scene(file, sets);
     let mut twin = Twin::new(&s).unwrap();
     twin.set_threads(threads).unwrap();
+    outcome(twin, steps)
+}
+
+/// The state and the summary (timings left out) after `steps` more steps.
+fn outcome(mut twin: Twin, steps: u64) -> (twin::TwinState, serde_json::Value) {
     let samples = twin.advance(steps);
     let mut summary = serde_json::to_value(twin.summary()).unwrap();
     // Everything but the timing fields must agree.
@@ -64,6 +69,36 @@ fn the_paper_scene_is_identical_on_one_two_and_three_threads() {
     assert_eq!(summary1, summary2);
     assert_eq!(state1, state3, "bead states differ between 1 and 3 threads");
     assert_eq!(summary1, summary3);
+}
+
+#[test]
+fn the_sheared_paper_bed_under_its_lid_is_identical_on_one_and_two_threads() {
+    // From the pre-sheared checkpoint: thousands of contacts, hundreds of them with the
+    // inertial lid, which one thread of the parallel solve sweeps while the other waits.
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/paper_step2us_presheared_0.25s.json"
+    );
+    let file: twin::engine::CheckpointFile =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let twin::engine::Payload::Particles(state) = file.into_checkpoint().payload else {
+        panic!("{path}: not a particle checkpoint");
+    };
+    let s = scene("paper.toml", &["measure.warmup_s=0"]);
+    let runs: Vec<_> = [1, 2]
+        .into_iter()
+        .map(|threads| {
+            let mut twin = Twin::from_state(&s, &state).unwrap();
+            twin.set_threads(threads).unwrap();
+            outcome(twin, 200)
+        })
+        .collect();
+    assert!(runs[0].1["solver"]["contacts_per_bead"].as_f64().unwrap() * 5315.0 > 4000.0);
+    assert_eq!(
+        runs[0].0, runs[1].0,
+        "bead states differ between 1 and 2 threads"
+    );
+    assert_eq!(runs[0].1, runs[1].1);
 }
 
 #[test]
