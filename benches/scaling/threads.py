@@ -5,9 +5,10 @@ and thread count, the median wall time and particle-steps per second of the run 
 stage of the step (the summary's `stage_times`), and checks that every run gave the same
 numbers (the summaries without their timings), bit for bit.
 
-    python3 benches/scaling/threads.py BEFORE_BIN AFTER_BIN [ROUNDS] [SIM_TIME_S]
+    python3 benches/scaling/threads.py BEFORE_BIN AFTER_BIN [ROUNDS] [SIM_TIME_S] [KEY=VALUE ...]
 
-Defaults: 5 rounds of 0.002 s (4000 steps of 0.5 us). Run it on a quiet machine: a second
+Defaults: 5 rounds of 0.002 s (4000 steps of 0.5 us); KEY=VALUE: scene overrides for both
+builds (`--set`), e.g. time.step_s=5e-6. Run it on a quiet machine: a second
 process on one of the two cores halves what the second thread can give.
 """
 
@@ -23,13 +24,14 @@ ROOT = Path(__file__).resolve().parents[2]
 BINS = {"before": sys.argv[1], "after": sys.argv[2]}
 ROUNDS = int(sys.argv[3]) if len(sys.argv) > 3 else 5
 SIM_TIME_S = sys.argv[4] if len(sys.argv) > 4 else "0.002"
+SETS = [a for kv in sys.argv[5:] for a in ("--set", kv)]
 TIMING_KEYS = {"wall_time_s", "particle_steps_per_s", "real_time_factor", "stage_times", "threads"}
 
 
 def run(binary, threads, out):
     subprocess.run([binary, "simulate", "--scene", str(ROOT / "scenes/paper.toml"),
                     "--load-state", str(ROOT / "docs/paper_step2us_presheared_0.25s.json"),
-                    "--set", "measure.warmup_s=0", "--sim-time", SIM_TIME_S, "--json", str(out)],
+                    "--set", "measure.warmup_s=0", *SETS, "--sim-time", SIM_TIME_S, "--json", str(out)],
                    env=dict(os.environ, RAYON_NUM_THREADS=str(threads)), check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return json.loads(out.read_text())
@@ -50,6 +52,7 @@ with tempfile.TemporaryDirectory() as tmp:
                 physics[(name, threads)] = json.dumps({k: v for k, v in s.items() if k not in TIMING_KEYS},
                                                       sort_keys=True)
 report = {"load_average_after": os.getloadavg(), "rounds": ROUNDS, "sim_time_s": float(SIM_TIME_S),
+          "sets": sys.argv[5:],
           "same_numbers_everywhere": len(set(physics.values())) == 1, "runs": {}}
 for (name, threads), runs in results.items():
     steps = runs[0]["stage_times"]["steps"]
