@@ -10,6 +10,9 @@ Usage, as root (it runs itself in a private network namespace):
 The lead's long run is SECONDS=3600; a short one (60 s) checks the script.
 With SOAK_MAX_LOG_DURATION=S the node splits its log every S seconds of sim time
 (`--max-log-duration`: soak_0.mcap, soak_1.mcap, ...) and each file is exported on its own.
+SOAK_TIER (default `surrogate`) and SOAK_PACE (default `realtime`) choose the node's tier and
+pace: `SOAK_TIER=reference SOAK_PACE=fast` is the particle tier flat out, whose /clock steps
+are one DAQ period of sim time, however fast they come.
 """
 
 import csv
@@ -45,7 +48,8 @@ def rss_bytes(pid):
 SPLIT_S = os.environ.get("SOAK_MAX_LOG_DURATION")
 split_args = ["--max-log-duration", SPLIT_S] if SPLIT_S else []
 node_proc = subprocess.Popen(
-    [BIN, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", "surrogate", "--mcap", str(LOG)] + split_args,
+    [BIN, "run", "--scene", str(ROOT / "scenes/small.toml"), "--tier", os.environ.get("SOAK_TIER", "surrogate"),
+     "--pace", os.environ.get("SOAK_PACE", "realtime"), "--mcap", str(LOG)] + split_args,
     env=ENV, stdout=subprocess.DEVNULL, stderr=open(OUT / "node.stderr", "w"))
 rclpy.init()
 sub = rclpy.create_node("sheartwin_soak")
