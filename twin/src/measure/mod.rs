@@ -153,17 +153,6 @@ pub struct BlockReading {
     pub temperature_m2_s2: f64,
 }
 
-/// Time series of block means over the measured part of the run (after warm-up).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Series {
-    pub time_s: Vec<f64>,
-    /// `[wall][0 = normal, 1 = shear]`, walls in the order floor, lid, inner, outer.
-    pub stress_pa: [[Vec<f64>; 2]; 4],
-    pub film_thickness_m: Vec<f64>,
-    pub solid_fraction: Vec<f64>,
-    pub granular_temperature_m2_s2: Vec<f64>,
-}
-
 /// The mean of a setting (speed, load) over a block, exact while it is held constant.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Setting {
@@ -211,7 +200,8 @@ pub struct Meter {
     steps_in_block: u64,
     // Current sample.
     sample_blocks: Vec<BlockReading>,
-    pub series: Series,
+    /// Every channel's blocks after warm-up, in bounded memory (a run may go on for hours).
+    pub record: ChannelRecord,
     pub profiles: Profiles,
     /// After warm-up: steps, bead-bead impacts, and the pair virial (sum of normal
     /// impulse times centre distance).
@@ -254,7 +244,7 @@ impl Meter {
             load: Setting::default(),
             steps_in_block: 0,
             sample_blocks: Vec::with_capacity(blocks_per_sample),
-            series: Series::default(),
+            record: ChannelRecord::new(geometry),
             profiles: Profiles::new(profile_bins),
             measured_steps: 0,
             impacts: 0,
@@ -322,15 +312,7 @@ impl Meter {
         };
         if input.step > self.warmup_steps {
             self.profiles.accumulate(&snapshot);
-            let s = &mut self.series;
-            s.time_s.push(input.step as f64 * self.step_s);
-            for (w, pair) in stress.iter().enumerate() {
-                s.stress_pa[w][0].push(pair[0]);
-                s.stress_pa[w][1].push(pair[1]);
-            }
-            s.film_thickness_m.push(block.film_thickness_m);
-            s.solid_fraction.push(block.solid_fraction);
-            s.granular_temperature_m2_s2.push(block.temperature_m2_s2);
+            self.record.push(&block);
         }
         self.impulse = [DVec3::ZERO; 4];
         self.side_area_time = 0.0;

@@ -1,7 +1,7 @@
-//! The statistics of a run of a tier without particles, in bounded memory.
+//! The statistics of a run, in bounded memory: every tier's, the particle twin's too.
 //!
-//! Such a tier runs for hours at a block every 50 us, so it cannot keep every block as the
-//! particle twin's [`Series`](super::Series) does. It keeps at most [`MAX_ENTRIES`] entries
+//! A run may go on for hours at a block every 50 us, so it cannot keep every block (the
+//! particle twin once did: 96 bytes a block, 1.9 MB a second of sim time). It keeps at most [`MAX_ENTRIES`] entries
 //! per channel; when they are full, neighbouring entries are averaged in pairs, so an entry is
 //! then the mean of 2, 4, ... consecutive blocks. The error of the mean is [`BlockStats`] of
 //! those entries (coarser blocks give the same error of the mean once they are longer than
@@ -166,6 +166,12 @@ impl ChannelRecord {
         };
         let whole_lid = self.geometry.annulus_path_m * self.geometry.width_m;
         let scaled = |k: usize, factor: f64| {
+            if self.weight == 1 {
+                // Exactly the statistics of the scaled blocks, as promised until the first
+                // merge (scaling the statistics would round differently).
+                let v: Vec<f64> = self.entries.iter().map(|e| e[k] * factor).collect();
+                return BlockStats::of(&v);
+            }
             let s = self.stats(k);
             BlockStats {
                 mean: s.mean * factor,
@@ -214,6 +220,12 @@ mod tests {
         assert_eq!(s.shear_stress_pa.top.sd, 0.0);
         let lid = 0.479 * 19e-3;
         assert!((s.load_n.mean - BlockStats::of(&xs).mean * lid).abs() < 1e-12);
+        // The scaled channels too: exactly the statistics of the scaled blocks.
+        let load: Vec<f64> = xs
+            .iter()
+            .map(|x| x * record.geometry.annulus_path_m * record.geometry.width_m)
+            .collect();
+        assert_eq!(s.load_n, BlockStats::of(&load));
     }
 
     #[test]

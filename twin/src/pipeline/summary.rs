@@ -73,21 +73,7 @@ pub struct RunSummary {
 
 pub(super) fn summarise(twin: &Twin) -> RunSummary {
     let meter = twin.meter();
-    let s = &meter.series;
-    let stats = |w: usize, k: usize| BlockStats::of(&s.stress_pa[w][k]);
-    let side = !twin.geometry.periodic_z;
-    let wall = |k: usize| WallSummary {
-        bottom: stats(0, k),
-        top: stats(1, k),
-        inner: side.then(|| stats(2, k)),
-        outer: side.then(|| stats(3, k)),
-    };
-    let scene = &twin.scene;
-    let whole_lid = scene.cell.annulus_path_m * scene.cell.width_m;
-    let scaled = |k: usize, factor: f64| {
-        let v: Vec<f64> = s.stress_pa[1][k].iter().map(|x| x * factor).collect();
-        BlockStats::of(&v)
-    };
+    let channels = meter.record.summary();
     let (mean_overlap, max_overlap) = twin.checks.overlaps_m();
     let d = twin.material.diameter_m();
     let measured_s = meter.measured_steps as f64 * twin.settings.step_s;
@@ -103,13 +89,13 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
             / twin.wall_time_s.max(1e-12),
         trough_speed_m_s: twin.speed_m_s,
         load_setpoint_pa: twin.load_pa,
-        normal_stress_pa: wall(0),
-        shear_stress_pa: wall(1),
-        film_thickness_m: BlockStats::of(&s.film_thickness_m),
-        load_n: scaled(0, whole_lid),
-        torque_n_m: scaled(1, whole_lid * scene.cell.mean_radius_m),
-        solid_fraction: BlockStats::of(&s.solid_fraction),
-        granular_temperature_m2_s2: BlockStats::of(&s.granular_temperature_m2_s2),
+        normal_stress_pa: channels.normal_stress_pa,
+        shear_stress_pa: channels.shear_stress_pa,
+        film_thickness_m: channels.film_thickness_m,
+        load_n: channels.load_n,
+        torque_n_m: channels.torque_n_m,
+        solid_fraction: channels.solid_fraction,
+        granular_temperature_m2_s2: channels.granular_temperature_m2_s2,
         collision_frequency_hz: if measured_s > 0.0 {
             2.0 * meter.impacts as f64 / (twin.beads.len() as f64 * measured_s)
         } else {
@@ -139,7 +125,11 @@ pub(super) fn summarise(twin: &Twin) -> RunSummary {
             .warnings()
             .iter()
             .map(ToString::to_string)
-            .chain(unmeasured(scene, twin.time_s(), s.film_thickness_m.len()))
+            .chain(unmeasured(
+                &twin.scene,
+                twin.time_s(),
+                meter.record.blocks() as usize,
+            ))
             .collect(),
     }
 }
