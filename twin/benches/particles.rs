@@ -11,9 +11,9 @@
 
 use std::time::Instant;
 
-use twin::engine::{CheckpointFile, Payload};
+use twin::engine::{Checkpoint, CheckpointFile};
 use twin::scene::Override;
-use twin::{Scene, Twin, TwinState};
+use twin::{Scene, Twin};
 
 /// Steps after a restore before timing starts (see the module docs).
 const SETTLE_STEPS: u64 = 20;
@@ -81,14 +81,11 @@ fn load(spec: &str) -> Scene {
         .unwrap()
 }
 
-fn checkpoint(path: &str) -> TwinState {
+fn checkpoint(path: &str) -> Checkpoint {
     let path = format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     let file: CheckpointFile = serde_json::from_str(&text).unwrap();
-    match file.into_checkpoint().payload {
-        Payload::Particles(state) => *state,
-        _ => panic!("{path}: not a particle checkpoint"),
-    }
+    file.into_checkpoint()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -120,13 +117,14 @@ fn main() {
     for spec in &o.scenes {
         let scene = load(spec);
         // Condition the bed once so every run starts from the same sheared state.
-        let mut conditioned = match &o.state {
-            Some(path) => Twin::from_state(&scene, &checkpoint(path)).unwrap(),
-            None => Twin::new(&scene).unwrap(),
+        let conditioned = match &o.state {
+            Some(path) => Twin::from_checkpoint(&scene, &checkpoint(path)).unwrap(),
+            None => {
+                let mut twin = Twin::new(&scene).unwrap();
+                twin.advance(o.steps);
+                twin
+            }
         };
-        if o.state.is_none() {
-            conditioned.advance(o.steps);
-        }
         let start = conditioned.state();
         for &threads in &o.threads {
             let mut rates = Vec::new();

@@ -81,14 +81,12 @@ fn the_sheared_paper_bed_under_its_lid_is_identical_on_one_and_two_threads() {
     );
     let file: twin::engine::CheckpointFile =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let twin::engine::Payload::Particles(state) = file.into_checkpoint().payload else {
-        panic!("{path}: not a particle checkpoint");
-    };
+    let checkpoint = file.into_checkpoint();
     let s = scene("paper.toml", &["measure.warmup_s=0"]);
     let runs: Vec<_> = [1, 2]
         .into_iter()
         .map(|threads| {
-            let mut twin = Twin::from_state(&s, &state).unwrap();
+            let mut twin = Twin::from_checkpoint(&s, &checkpoint).unwrap();
             twin.set_threads(threads).unwrap();
             outcome(twin, 200)
         })

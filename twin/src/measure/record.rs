@@ -1,12 +1,13 @@
 //! The statistics of a run, in bounded memory: every tier's, the particle twin's too.
 //!
 //! A run may go on for hours at a block every 50 us, so it cannot keep every block (the
-//! particle twin once did: 96 bytes a block, 1.9 MB a second of sim time). It keeps at most [`MAX_ENTRIES`] entries
-//! per channel; when they are full, neighbouring entries are averaged in pairs, so an entry is
-//! then the mean of 2, 4, ... consecutive blocks. The error of the mean is [`BlockStats`] of
-//! those entries (coarser blocks give the same error of the mean once they are longer than
-//! the correlation time); the spread across blocks is kept exactly, block by block. Until the
-//! first merge the statistics are exactly [`BlockStats`] of the blocks.
+//! particle twin once did: 96 bytes a block, 1.9 MB a second of sim time). It keeps at most
+//! [`MAX_ENTRIES`] entries per channel; when they are full, neighbouring entries are averaged
+//! in pairs, so an entry is then the mean of 2, 4, ... consecutive blocks. The error of the
+//! mean is [`BlockStats`] of those entries (coarser blocks give the same error of the mean
+//! once they are longer than the correlation time); the spread across blocks is kept exactly,
+//! block by block. Until the first merge the statistics are exactly [`BlockStats`] of the
+//! blocks.
 
 use serde::Serialize;
 
