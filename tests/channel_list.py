@@ -24,3 +24,10 @@ DAQ_TOPICS = [c["topic"] for c in CHANNELS if c["rate"] == "daq" and not c["topi
 OTHER_TOPICS = [c["topic"] for c in CHANNELS if c["direction"] == "publish" and c["topic"].startswith("/")]
 # Every row's message type by absolute topic.
 TYPES = {absolute(c["topic"]): c["type"] for c in CHANNELS}
+
+
+def module_and_class(type_name):
+    """("geometry_msgs.msg", "TwistStamped") for "geometry_msgs/msg/TwistStamped": where
+    the Python message class lives."""
+    package, _, cls = type_name.split("/")
+    return f"{package}.msg", cls

@@ -43,13 +43,12 @@ SUBS = int(os.environ.get("FANOUT_SUBS", "10"))
 SAMPLE_S = os.environ.get("FANOUT_SAMPLE_S", "")
 SAMPLE_NS = round(float(SAMPLE_S or "0.001") * 1e9)
 sys.path.insert(0, str(ROOT / "tests"))
-from channel_list import CHANNELS as TABLE, NS, absolute  # noqa: E402
+from channel_list import CHANNELS as TABLE, absolute, module_and_class  # noqa: E402
 
 # Every channel the node publishes at the DAQ rate, and /diagnostics (1 Hz of wall time), as
 # (topic, message module, message class); /rosout (events only, transient local) is left out.
-CHANNELS = [(c["topic"], c["type"].rsplit("/", 1)[0].replace("/", "."), c["type"].rsplit("/", 1)[1])
+CHANNELS = [(c["topic"], *module_and_class(c["type"]))
             for c in TABLE if c["direction"] == "publish" and c["rate"] in ("daq", "wall")]
-
 
 
 def cpu_s(pid):

@@ -11,8 +11,8 @@ The lead's long run is SECONDS=3600; a short one (60 s) checks the script.
 With SOAK_MAX_LOG_DURATION=S the node splits its log every S seconds of sim time
 (`--max-log-duration`: soak_0.mcap, soak_1.mcap, ...) and each file is exported on its own.
 SOAK_TIER (default `surrogate`) and SOAK_PACE (default `realtime`) choose the node's tier and
-pace: `SOAK_TIER=reference SOAK_PACE=fast` is the particle tier flat out, whose /clock steps
-are one DAQ period of sim time, however fast they come.
+pace: `SOAK_TIER=live SOAK_PACE=fast` is the fastest particle tier flat out, whose /clock
+steps are one DAQ period of sim time, however fast they come.
 """
 
 import csv

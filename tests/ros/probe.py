@@ -17,7 +17,6 @@ import json
 import math
 import sys
 import time
-
 from pathlib import Path
 
 import rclpy
@@ -30,8 +29,7 @@ from sensor_msgs.msg import FluidPressure
 from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from channel_list import DAQ_TOPICS, NS, OTHER_TOPICS, TYPES  # noqa: E402
-
+from channel_list import DAQ_TOPICS, NS, OTHER_TOPICS, TYPES, module_and_class  # noqa: E402
 
 
 def topic_names():
@@ -175,9 +173,8 @@ def wait_until(node, predicate, timeout_s):
 
 
 def message_type(name, full=""):
-    full = full or TYPES.get(name, "sensor_msgs/msg/FluidPressure")
-    pkg, _, cls = full.split("/")
-    return getattr(importlib.import_module(pkg + ".msg"), cls)
+    module, cls = module_and_class(full or TYPES.get(name, "sensor_msgs/msg/FluidPressure"))
+    return getattr(importlib.import_module(module), cls)
 
 
 def services(args):
