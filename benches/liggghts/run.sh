@@ -7,7 +7,7 @@
 #
 # Defaults: U 2.8, E 1e7, dt 3e-6, warm-up 0.06 s, record 0.08 s, seed 1 (0.02 s of warm-up is
 # too short from the lattice bed: README.md). Prefix `nice -n 15`
-# on a shared machine.
+# on a shared machine. LIGGGHTS_NP=N runs it on N cores (mpirun; the cell is cut along x).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 out="${1:?usage: run.sh OUT_DIR [U] [E] [dt] [warmup] [measure] [seed]}"
@@ -32,10 +32,15 @@ if ! binary="$(find_liggghts)"; then
     binary="$(find_liggghts)"
 fi
 
+launch=()
+if [ "${LIGGGHTS_NP:-1}" -gt 1 ]; then
+    launch=(mpirun --allow-run-as-root --oversubscribe -np "$LIGGGHTS_NP")
+fi
+
 mkdir -p "$out"
 python3 "$here/make_bed.py" "$out" --seed "$seed"
 start=$(date +%s.%N)
-(cd "$out" && "$binary" -echo none -log log.liggghts -in "$here/fixed_gap.in" \
+(cd "$out" && "${launch[@]}" "$binary" -echo none -log log.liggghts -in "$here/fixed_gap.in" \
     -var U "$speed" -var E "$modulus" -var dt "$step" -var warmup "$warmup" \
     -var measure "$measure" -var seed "$seed" -var tangential "$tangential" -var g "$gravity" -var dir . >stdout.txt)
 end=$(date +%s.%N)

@@ -119,6 +119,10 @@ pub(super) fn sweep_slab<const SPIN: bool>(
             *vj - *vi
         };
         let un = u.dot(n);
+        if c.stays_unloaded(un) {
+            visits += 1.0;
+            continue;
+        }
         let new_lambda = (c.lambda + k.mass_n_pair * (c.target_m_s - un)).max(c.lambda_min);
         let dl = new_lambda - c.lambda;
         c.lambda = new_lambda;
@@ -194,6 +198,9 @@ pub(super) fn sweep_wall<const SPIN: bool>(
         wall_velocity_m_s - *v
     };
     let un = u.dot(n);
+    if c.stays_unloaded(un) {
+        return (0.0, c.lambda);
+    }
     let new_lambda = (c.lambda + mass_n * (c.target_m_s - un)).max(c.lambda_min);
     let dl = new_lambda - c.lambda;
     c.lambda = new_lambda;
@@ -268,6 +275,7 @@ pub(super) fn sweep_lid(
 
 #[cfg(test)]
 mod tests {
+    use super::super::constraints::PairContact;
     use super::super::testing::{material, pair, settings, wall, Bodies};
     use super::*;
     use crate::dynamics::LidDynamics;
@@ -353,6 +361,64 @@ mod tests {
         sweep_wall::<false>(&mut c, &k, &mut v, &mut w, DVec3::ZERO, m.mass_kg);
         assert_eq!(c.lambda, 0.0);
         assert!((v.y - 0.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_unloaded_contact_closing_slower_than_its_target_is_passed_by() {
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        // A gap that may close at 1 m/s within the step; the beads close at 0.5 m/s.
+        let mut open = pair(0, 1, DVec3::X);
+        open.target_m_s = -1.0;
+        assert!(open.stays_unloaded(-0.5));
+        assert!(
+            !open.stays_unloaded(-1.5),
+            "closing faster than its gap allows"
+        );
+        // A contact that carries or is forced to carry an impulse is always updated.
+        let loaded = PairContact {
+            lambda: 1e-9,
+            ..open
+        };
+        let forced = PairContact {
+            lambda_min: 1e-9,
+            ..open
+        };
+        let rubbing = PairContact {
+            friction: DVec3::new(0.0, 1e-9, 0.0),
+            ..open
+        };
+        assert!([loaded, forced, rubbing]
+            .iter()
+            .all(|c| !c.stays_unloaded(-0.5)));
+
+        let mut bodies = Bodies::at_rest(2);
+        bodies.velocity[0] = DVec3::new(0.25, 0.1, 0.0);
+        bodies.velocity[1] = DVec3::new(-0.25, 0.0, 0.0);
+        bodies.spin[0] = DVec3::new(0.0, 0.0, 30.0);
+        let (velocity, spin) = (bodies.velocity.clone(), bodies.spin.clone());
+        let mut slab = SlabContacts::default();
+        slab.push_pair(open);
+        let (change, visits) = sweep_slab::<true>(&mut slab, &k, bodies.ptr(), first_sweep());
+        // Visited, and nothing changed: no impulse, no velocity, no mark.
+        assert_eq!((change, visits), (0.0, 1.0));
+        assert_eq!(slab.pairs[0].lambda, 0.0);
+        assert_eq!(slab.pairs[0].friction, DVec3::ZERO);
+        assert_eq!((bodies.velocity, bodies.spin), (velocity, spin));
+        assert_eq!(bodies.stamp, vec![0, 0]);
+
+        // The same for a wall: a bead 1 m/s from a floor it may reach at 2 m/s.
+        let mut c = wall(0, Wall::Floor);
+        c.target_m_s = -2.0;
+        let (mut v, mut w) = (DVec3::new(1.0, -1.0, 0.0), DVec3::new(0.0, 0.0, 5.0));
+        assert_eq!(
+            sweep_wall::<true>(&mut c, &k, &mut v, &mut w, DVec3::ZERO, m.mass_kg),
+            (0.0, 0.0)
+        );
+        assert_eq!(
+            (v, w),
+            (DVec3::new(1.0, -1.0, 0.0), DVec3::new(0.0, 0.0, 5.0))
+        );
     }
 
     #[test]
