@@ -47,6 +47,8 @@ mod warm;
 pub use projection::OverlapStats;
 pub use record::{Residual, Residuals, StepRecord};
 
+use std::time::Instant;
+
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -115,6 +117,8 @@ pub struct ContactSolver {
     /// The neighbour-list build the warm-start data belongs to (beads are re-sorted and
     /// pairs re-listed at a rebuild, which resets it).
     warm_build: u64,
+    /// Team or calling thread, by measured cost (same numbers either way).
+    chooser: passes::Chooser,
 }
 
 impl ContactSolver {
@@ -160,7 +164,9 @@ impl ContactSolver {
     /// targets on the velocities can. Returns (sweeps, converged).
     ///
     /// With more than one thread in the current pool and enough contacts, the whole solve
-    /// runs as one parallel region ([`passes::Team`]); otherwise on the calling thread.
+    /// runs as one parallel region ([`passes::Team`]), unless the calling thread has
+    /// lately been cheaper ([`passes::Chooser`]: on a machine busier than its cores);
+    /// otherwise on the calling thread.
     pub fn solve(
         &mut self,
         material: &Material,
@@ -174,7 +180,14 @@ impl ContactSolver {
         let bodies = BodyPtr::for_solve(velocity, spin, &mut self.stamps, self.beads);
         let spin_on = settings.spin();
         let threads = rayon::current_num_threads();
-        let (result, epochs) = if threads > 1 && self.parallel() {
+        let way = if threads > 1 && self.parallel() {
+            self.chooser.next()
+        } else {
+            passes::Way::Serial
+        };
+        let contacts = self.contact_count();
+        let started = Instant::now();
+        let (result, epochs) = if way == passes::Way::Team {
             let team = passes::Team::new(threads, &mut self.slabs, &mut self.lid, lid);
             let start = self.epochs;
             let mut by_member = rayon::broadcast(|ctx| {
@@ -198,6 +211,10 @@ impl ContactSolver {
             let result = solve_phases(&mut passes, &mut epochs, &kernel, settings, bodies, spin_on);
             (result, epochs)
         };
+        if threads > 1 && self.parallel() {
+            self.chooser
+                .took(way, contacts, started.elapsed().as_secs_f64());
+        }
         self.epochs = epochs;
         self.remember();
         result

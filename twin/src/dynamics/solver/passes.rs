@@ -233,6 +233,61 @@ impl Passes for Member<'_, '_> {
     }
 }
 
+/// Whether a solve runs on a [`Team`] or on the calling thread ([`Serial`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Way {
+    Serial,
+    Team,
+}
+
+/// Chooses, solve by solve, the way that has been cheaper per contact. Both give the same
+/// numbers bit for bit, so the choice may follow the clock without touching determinism.
+/// A team is faster on a machine with a core free for each member, and many times slower
+/// on one busier than its cores: its members meet some forty times a solve, and a member
+/// the scheduler has taken off its core holds the others at every meeting. The way not
+/// chosen is tried on the second solve and then once every [`TRY_OTHER_EVERY`] solves, so
+/// the choice follows the load.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Chooser {
+    solves: u64,
+    /// Smoothed wall time per contact, in seconds, of each way (serial, team).
+    cost_s: [Option<f64>; 2],
+}
+
+/// Solves between tries of the way not chosen: a try of a way four times slower costs
+/// about 5 % of the solve time.
+pub(super) const TRY_OTHER_EVERY: u64 = 64;
+
+impl Chooser {
+    /// The way of the next solve.
+    pub fn next(&mut self) -> Way {
+        self.solves += 1;
+        let better = match self.cost_s {
+            [Some(serial), Some(team)] if serial < team => Way::Serial,
+            _ => Way::Team,
+        };
+        let other = match better {
+            Way::Team => Way::Serial,
+            Way::Serial => Way::Team,
+        };
+        // The second solve tries the other way at once, then every TRY_OTHER_EVERY.
+        let untried = self.solves > 1 && self.cost_s[other as usize].is_none();
+        if untried || self.solves % TRY_OTHER_EVERY == 0 {
+            other
+        } else {
+            better
+        }
+    }
+
+    /// A solve of `contacts` contacts took `seconds` the `way` it ran.
+    pub fn took(&mut self, way: Way, contacts: usize, seconds: f64) {
+        let cost = seconds / contacts.max(1) as f64;
+        let slot = &mut self.cost_s[way as usize];
+        // Mostly the last few solves: a change of load shows within a few tries.
+        *slot = Some(slot.map_or(cost, |old| 0.5 * (old + cost)));
+    }
+}
+
 /// A barrier for threads that meet every few microseconds: each waits by spinning, then
 /// by yielding its core (a member descheduled by a busy machine is not waited for at full
 /// spin), never by sleeping in the kernel, whose wake-up takes longer than a pass.
@@ -368,6 +423,42 @@ mod tests {
         for (s, slab) in team_slabs.iter().enumerate() {
             assert_eq!(slab.pairs[0].lambda, s as f64 + 2000.0);
         }
+    }
+
+    #[test]
+    fn the_chooser_keeps_the_cheaper_way_and_tries_the_other_now_and_then() {
+        let mut chooser = Chooser::default();
+        let mut ways = Vec::new();
+        // The team costs 1 s per contact, a serial solve 3: the team is kept.
+        for _ in 0..2 * TRY_OTHER_EVERY {
+            let way = chooser.next();
+            chooser.took(way, 10, if way == Way::Team { 10.0 } else { 30.0 });
+            ways.push(way);
+        }
+        let serial: Vec<usize> = (0..ways.len())
+            .filter(|&k| ways[k] == Way::Serial)
+            .collect();
+        let tries = [
+            TRY_OTHER_EVERY as usize - 1,
+            2 * TRY_OTHER_EVERY as usize - 1,
+        ];
+        assert_eq!(serial, [1, tries[0], tries[1]]);
+        // The machine fills up: the team now costs 8 s per contact. The first such solve
+        // makes it dearer than the serial solves were, and from the next one on solves
+        // run serially, but for a try of the team every TRY_OTHER_EVERY.
+        for _ in 0..2 * TRY_OTHER_EVERY {
+            let way = chooser.next();
+            chooser.took(way, 10, if way == Way::Team { 80.0 } else { 30.0 });
+            ways.push(way);
+        }
+        let team: Vec<usize> = (2 * TRY_OTHER_EVERY as usize..ways.len())
+            .filter(|&k| ways[k] == Way::Team)
+            .collect();
+        let tries = [
+            3 * TRY_OTHER_EVERY as usize - 1,
+            4 * TRY_OTHER_EVERY as usize - 1,
+        ];
+        assert_eq!(team, [2 * TRY_OTHER_EVERY as usize, tries[0], tries[1]]);
     }
 
     #[test]
