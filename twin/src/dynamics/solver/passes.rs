@@ -245,46 +245,104 @@ pub(super) enum Way {
 /// A team is faster on a machine with a core free for each member, and many times slower
 /// on one busier than its cores: its members meet some forty times a solve, and a member
 /// the scheduler has taken off its core holds the others at every meeting. The way not
-/// chosen is tried on the second solve and then once every [`TRY_OTHER_EVERY`] solves, so
-/// the choice follows the load.
-#[derive(Debug, Clone, Default)]
+/// chosen is tried on the second solve, then [`TRY_OTHER_EVERY`] solves after each switch,
+/// and at twice the interval after each try that confirms the choice (at most
+/// [`TRY_OTHER_AT_MOST`]): on a loaded machine a team solve can cost fifty serial ones, so
+/// tries must grow rare while the load lasts, and the choice still follows the load.
+#[derive(Debug, Clone)]
 pub(super) struct Chooser {
     solves: u64,
-    /// Smoothed wall time per contact, in seconds, of each way (serial, team).
-    cost_s: [Option<f64>; 2],
+    /// Per way (serial, team): the wall time per contact of its last few solves.
+    recent: [Recent; 2],
+    chosen: Way,
+    interval: u64,
+    next_try: u64,
 }
 
-/// Solves between tries of the way not chosen: a try of a way four times slower costs
-/// about 5 % of the solve time.
+impl Default for Chooser {
+    fn default() -> Chooser {
+        Chooser {
+            solves: 0,
+            recent: Default::default(),
+            chosen: Way::Team,
+            interval: TRY_OTHER_EVERY,
+            next_try: TRY_OTHER_EVERY,
+        }
+    }
+}
+
+/// Solves from a switch to the first try of the other way.
 pub(super) const TRY_OTHER_EVERY: u64 = 64;
+
+/// The longest interval between tries: a few seconds of solves on the paper scene.
+pub(super) const TRY_OTHER_AT_MOST: u64 = 4096;
+
+/// How much cheaper serial solves must have been to be chosen over the team: the team also
+/// keeps the pool's threads awake for the stages after the solve, which its timing does
+/// not see, and timings a few per cent apart are noise.
+const SERIAL_MARGIN: f64 = 1.25;
+
+/// The last [`RECENT`] costs of one way, in seconds per contact.
+#[derive(Debug, Clone, Copy, Default)]
+struct Recent {
+    costs: [f64; RECENT],
+    count: usize,
+}
+
+const RECENT: usize = 5;
+
+impl Recent {
+    fn push(&mut self, cost: f64) {
+        self.costs[self.count % RECENT] = cost;
+        self.count += 1;
+    }
+
+    /// The median of the recent costs: one solve slowed by a chance interruption does not
+    /// turn the choice, a change of load within a few solves does.
+    fn median(&self) -> Option<f64> {
+        let n = self.count.min(RECENT);
+        let mut costs = self.costs;
+        let costs = &mut costs[..n];
+        costs.sort_unstable_by(f64::total_cmp);
+        (n > 0).then(|| 0.5 * (costs[(n - 1) / 2] + costs[n / 2]))
+    }
+}
 
 impl Chooser {
     /// The way of the next solve.
     pub fn next(&mut self) -> Way {
         self.solves += 1;
-        let better = match self.cost_s {
-            [Some(serial), Some(team)] if serial < team => Way::Serial,
+        let [serial, team] = self.recent.map(|r| r.median());
+        let better = match (serial, team) {
+            (Some(serial), Some(team)) if serial * SERIAL_MARGIN < team => Way::Serial,
             _ => Way::Team,
         };
+        if better != self.chosen {
+            self.chosen = better;
+            self.interval = TRY_OTHER_EVERY;
+            self.next_try = self.solves + TRY_OTHER_EVERY;
+        }
         let other = match better {
             Way::Team => Way::Serial,
             Way::Serial => Way::Team,
         };
-        // The second solve tries the other way at once, then every TRY_OTHER_EVERY.
-        let untried = self.solves > 1 && self.cost_s[other as usize].is_none();
-        if untried || self.solves % TRY_OTHER_EVERY == 0 {
-            other
-        } else {
-            better
+        if self.solves > 1 && self.recent[other as usize].count == 0 {
+            return other;
         }
+        if self.solves >= self.next_try {
+            self.interval = (2 * self.interval).min(TRY_OTHER_AT_MOST);
+            self.next_try = self.solves + self.interval;
+            // A try measures the way as the machine is now: its older costs may be from
+            // another load, so the try's alone decides.
+            self.recent[other as usize] = Recent::default();
+            return other;
+        }
+        better
     }
 
     /// A solve of `contacts` contacts took `seconds` the `way` it ran.
     pub fn took(&mut self, way: Way, contacts: usize, seconds: f64) {
-        let cost = seconds / contacts.max(1) as f64;
-        let slot = &mut self.cost_s[way as usize];
-        // Mostly the last few solves: a change of load shows within a few tries.
-        *slot = Some(slot.map_or(cost, |old| 0.5 * (old + cost)));
+        self.recent[way as usize].push(seconds / contacts.max(1) as f64);
     }
 }
 
@@ -425,40 +483,75 @@ mod tests {
         }
     }
 
+    /// Runs `solves` solves in which a team solve costs `team` and a serial one `serial`;
+    /// returns the solves (numbered from 1) that ran the other way than `usual`.
+    fn run(chooser: &mut Chooser, solves: u64, team: f64, serial: f64, usual: Way) -> Vec<u64> {
+        let start = chooser.solves;
+        (1..=solves)
+            .filter(|_| {
+                let way = chooser.next();
+                chooser.took(way, 10, if way == Way::Team { team } else { serial });
+                way != usual
+            })
+            .map(|k| start + k)
+            .collect()
+    }
+
     #[test]
-    fn the_chooser_keeps_the_cheaper_way_and_tries_the_other_now_and_then() {
+    fn the_chooser_keeps_the_cheaper_way_and_tries_the_other_ever_less_often() {
         let mut chooser = Chooser::default();
-        let mut ways = Vec::new();
-        // The team costs 1 s per contact, a serial solve 3: the team is kept.
-        for _ in 0..2 * TRY_OTHER_EVERY {
-            let way = chooser.next();
-            chooser.took(way, 10, if way == Way::Team { 10.0 } else { 30.0 });
-            ways.push(way);
-        }
-        let serial: Vec<usize> = (0..ways.len())
-            .filter(|&k| ways[k] == Way::Serial)
-            .collect();
+        // The team costs 1 s per contact, a serial solve 3: the team is kept, and serial
+        // solves are tried on the second solve, then at doubling intervals.
+        let serial = run(&mut chooser, 1000, 10.0, 30.0, Way::Team);
+        assert_eq!(
+            serial,
+            [2, 64, 64 + 128, 64 + 128 + 256, 64 + 128 + 256 + 512]
+        );
+        // The machine fills up: the team now costs 8 s per contact. Once most of its
+        // recent solves cost that (three solves), solves run serially from the next one,
+        // and the team is tried 64 solves after the switch, then at doubling intervals.
+        let team = run(&mut chooser, 1000, 80.0, 30.0, Way::Serial);
+        let switch = 1004;
+        let tries = [switch + 64, switch + 64 + 128, switch + 64 + 128 + 256];
+        assert_eq!(
+            team,
+            [
+                1001,
+                1002,
+                1003,
+                tries[0],
+                tries[1],
+                tries[2],
+                tries[2] + 512
+            ]
+        );
+        // Quiet again: the next try of the team (1024 solves after the last) finds it
+        // cheaper, and from then on it is chosen, but for the serial tries.
+        let serial = run(&mut chooser, 2000, 10.0, 30.0, Way::Team);
+        let back = tries[2] + 512 + 1024;
         let tries = [
-            TRY_OTHER_EVERY as usize - 1,
-            2 * TRY_OTHER_EVERY as usize - 1,
+            back + 1 + 64,
+            back + 1 + 64 + 128,
+            back + 1 + 64 + 128 + 256,
         ];
-        assert_eq!(serial, [1, tries[0], tries[1]]);
-        // The machine fills up: the team now costs 8 s per contact. The first such solve
-        // makes it dearer than the serial solves were, and from the next one on solves
-        // run serially, but for a try of the team every TRY_OTHER_EVERY.
-        for _ in 0..2 * TRY_OTHER_EVERY {
+        let expected: Vec<u64> = (2001..back).chain(tries).chain([tries[2] + 512]).collect();
+        assert_eq!(serial, expected);
+    }
+
+    #[test]
+    fn one_slow_solve_does_not_turn_the_choice() {
+        let mut chooser = Chooser::default();
+        for solve in 0..4 * TRY_OTHER_EVERY {
             let way = chooser.next();
-            chooser.took(way, 10, if way == Way::Team { 80.0 } else { 30.0 });
-            ways.push(way);
+            // The team at 0.7 of a serial solve's cost, but for one solve in 30 that a
+            // chance interruption makes ten times slower; serial solves within 20 %.
+            let team = if solve % 30 == 7 { 7.0 } else { 0.7 };
+            let serial = if solve % 2 == 0 { 1.0 } else { 1.2 };
+            chooser.took(way, 1, if way == Way::Team { team } else { serial });
+            if ![1, 63, 191, 447].contains(&solve) {
+                assert_eq!(way, Way::Team, "solve {solve}");
+            }
         }
-        let team: Vec<usize> = (2 * TRY_OTHER_EVERY as usize..ways.len())
-            .filter(|&k| ways[k] == Way::Team)
-            .collect();
-        let tries = [
-            3 * TRY_OTHER_EVERY as usize - 1,
-            4 * TRY_OTHER_EVERY as usize - 1,
-        ];
-        assert_eq!(team, [2 * TRY_OTHER_EVERY as usize, tries[0], tries[1]]);
     }
 
     #[test]
