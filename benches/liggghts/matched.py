@@ -12,9 +12,9 @@ the rounds: wall seconds per simulated second and their ratio.
   matched.py timing   --out DIR [--rounds 3] [--cores 1 2] [--stretch 0.01]
   matched.py report   --out DIR             (the Markdown tables; DIR/matched.json)
 
-`accuracy` skips runs already in DIR (so it resumes), and `timing` reads the matched steps
-that `accuracy` left in DIR/accuracy.json. Runs go under `nice -n 15`; the timing wants a
-quiet machine (it records the load average of each round).
+`accuracy` skips runs already in DIR or `--runs` (so it resumes), and `timing` reads the
+matched steps that `accuracy` left in DIR/accuracy.json. Runs go under `nice -n 15`; the
+timing wants a quiet machine (it records the load average of each round).
 """
 
 import argparse
@@ -26,7 +26,7 @@ import re
 import statistics
 import subprocess
 
-from compare import REPO, read_liggghts, read_twin, run_liggghts, run_twin
+from compare import REPO, WALLS, read_liggghts, read_twin, run_liggghts, run_twin
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TWIN_STEPS = [5e-7, 1e-6, 2e-6, 5e-6, 1e-5, 2.5e-5]  # whole divisors of the 50 us block
@@ -39,7 +39,7 @@ def run_dir(out, code, step, seed):
 
 
 def one_run(a, code, step, seed):
-    d = run_dir(a.out, code, step, seed)
+    d = run_dir(a.runs or a.out, code, step, seed)
     if code == "liggghts":
         if not os.path.exists(os.path.join(d, "run.json")):
             run_liggghts(d, a.speed, a.modulus, step, a.warmup, a.measure, seed)
@@ -51,14 +51,16 @@ def one_run(a, code, step, seed):
 
 
 def seed_mean(runs):
-    """Per channel: the mean over seeds and its standard error (from each run's own
-    standard error; the seed-to-seed spread is reported beside it)."""
+    """Per channel: the mean over seeds and its standard error, the larger of the one from
+    each run's own standard error and the one from the seeds' spread (the runs drift
+    slowly, so one run's error can understate the spread between seeds)."""
     out = {}
     for channel in runs[0]:
         means = [r[channel][0] for r in runs]
-        sem = math.sqrt(sum(r[channel][1] ** 2 for r in runs)) / len(runs)
-        spread = statistics.stdev(means) / math.sqrt(len(means)) if len(means) > 1 else float("nan")
-        out[channel] = {"mean": statistics.fmean(means), "sem": sem, "seed_sem": spread}
+        within = math.sqrt(sum(r[channel][1] ** 2 for r in runs)) / len(runs)
+        between = statistics.stdev(means) / math.sqrt(len(means)) if len(means) > 1 else 0.0
+        out[channel] = {"mean": statistics.fmean(means), "sem": max(within, between),
+                        "sem_within_runs": within, "sem_between_seeds": between}
     return out
 
 
@@ -164,7 +166,7 @@ def report(a):
           f"LIGGGHTS E = {acc['modulus_pa']:g} Pa")
     for code in ("twin", "liggghts"):
         ladder = acc[code]["ladder"]
-        channels = list(ladder[0]["channels"])
+        channels = [f"{kind} {wall}" for kind in ("normal", "shear") for wall in WALLS]
         print(f"\n{code}: deviation from its finest step ({ladder[0]['step_s'] * 1e6:g} us), "
               f"per cent, +- its standard error; matched step {acc[code]['matched_step_s'] * 1e6:g} us")
         print("| step (us) | " + " | ".join(channels) + " | worst | within 5 % |")
@@ -204,6 +206,8 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("phase", choices=("accuracy", "timing", "report"))
     p.add_argument("--out", required=True)
+    p.add_argument("--runs", help="folder of the runs, if not --out (to judge the same runs "
+                   "against another finest step)")
     p.add_argument("--twin", default=os.path.join(REPO, "target", "release", "sheartwin"))
     p.add_argument("--speed", type=float, default=2.8)
     p.add_argument("--modulus", type=float, default=1.0e7)
