@@ -8,6 +8,7 @@
 //! be solved at once, then all odd slabs.
 
 use glam::DVec3;
+use rayon::prelude::*;
 
 use super::CellGeometry;
 
@@ -165,33 +166,59 @@ impl NeighbourList {
             next[i] = heads[c];
             heads[c] = i as u32;
         }
-        for list in &mut self.pairs {
-            list.clear();
-        }
-        self.pairs.resize(self.slabs.count, Vec::new());
         let cutoff2 = self.cutoff_m * self.cutoff_m;
         let k = self.slabs.count;
-        let mut neighbour_cells = Vec::with_capacity(27);
-        for i in 0..n {
-            let pi = positions[i];
-            grid.neighbour_cells(pi, &mut neighbour_cells);
-            for &c in &neighbour_cells {
-                let mut j = heads[c];
-                while j != u32::MAX {
-                    let ju = j as usize;
-                    if ju > i && geometry.separation(pi, positions[ju]).length_squared() < cutoff2 {
-                        let (si, sj) = (slab_of[i], slab_of[ju]);
-                        let owner = if si == sj || sj == (si + 1) % k {
-                            si
-                        } else {
-                            sj
-                        };
-                        self.pairs[owner].push((i as u32, j));
+        let bead_start = &self.slabs.bead_start;
+        // The pair search, slab by slab of the lower bead, in parallel. A pair belongs to
+        // the slab of its lower bead in the cyclic order: bead i's own slab, except a pair
+        // that wraps from slab 0 to the last slab, which the last slab owns. Each slab's
+        // list is then its own pairs in the order of i, after the wrapping ones if it is the
+        // last slab (their i lie in slab 0): the order of a search bead by bead, for any
+        // thread count.
+        let found: Vec<(Vec<(u32, u32)>, Vec<(u32, u32)>)> = (0..k)
+            .into_par_iter()
+            .map(|s| {
+                let (mut own, mut wrapping) = (Vec::new(), Vec::new());
+                let mut neighbour_cells = Vec::with_capacity(27);
+                for i in bead_start[s]..bead_start[s + 1] {
+                    let pi = positions[i];
+                    grid.neighbour_cells(pi, &mut neighbour_cells);
+                    for &c in &neighbour_cells {
+                        let mut j = heads[c];
+                        while j != u32::MAX {
+                            let ju = j as usize;
+                            if ju > i
+                                && geometry.separation(pi, positions[ju]).length_squared() < cutoff2
+                            {
+                                let sj = slab_of[ju];
+                                if sj == s || sj == (s + 1) % k {
+                                    own.push((i as u32, j));
+                                } else {
+                                    assert!(s == 0 && sj == k - 1, "pair from slab {s} to {sj}");
+                                    wrapping.push((i as u32, j));
+                                }
+                            }
+                            j = next[ju];
+                        }
                     }
-                    j = next[ju];
                 }
+                (own, wrapping)
+            })
+            .collect();
+        let mut lists: Vec<Vec<(u32, u32)>> = Vec::with_capacity(k);
+        let mut wrapping = Vec::new();
+        for (s, (own, wraps)) in found.into_iter().enumerate() {
+            if s == 0 {
+                wrapping = wraps;
             }
+            lists.push(own);
         }
+        if !wrapping.is_empty() {
+            let last = lists.last_mut().expect("a pair wraps, so there are slabs");
+            wrapping.append(last);
+            *last = wrapping;
+        }
+        self.pairs = lists;
         // Once per rebuild, in release builds too: the parallel sweeps rely on it.
         if let Err(breach) = self.check_slab_rule(n) {
             panic!("slab rule broken: {breach}");
@@ -602,6 +629,55 @@ mod tests {
         assert!(bad.check_slab_rule(start.len()).is_err());
         // Bead ranges that do not cover the beads the solver is given.
         assert!(list.check_slab_rule(start.len() + 1).is_err());
+    }
+
+    #[test]
+    fn the_pair_search_finds_every_pair_in_bead_order_on_any_thread_count() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (geometry, start) = bed(&mut rng);
+        let start = sorted(&geometry, &start);
+        let build = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| listed(&geometry, &start, &vec![DVec3::ZERO; start.len()]))
+        };
+        let list = build(1);
+        assert_eq!(list.pairs, build(3).pairs);
+        // Every pair within the cutoff, once.
+        let cutoff2 = list.cutoff_m * list.cutoff_m;
+        let mut expected = Vec::new();
+        for i in 0..start.len() {
+            for j in i + 1..start.len() {
+                if geometry.separation(start[i], start[j]).length_squared() < cutoff2 {
+                    expected.push((i as u32, j as u32));
+                }
+            }
+        }
+        let mut found: Vec<(u32, u32)> = list.pairs.iter().flatten().copied().collect();
+        found.sort_unstable();
+        assert_eq!(found, expected);
+        // Bead order within each slab; the last slab's pairs that wrap from slab 0 first.
+        let k = list.slabs.count;
+        let wraps = |&(i, j): &(u32, u32)| {
+            list.slabs.beads(0).contains(&(i as usize))
+                && list.slabs.beads(k - 1).contains(&(j as usize))
+        };
+        assert!(
+            list.pairs[k - 1].iter().any(wraps),
+            "no pair wraps around x"
+        );
+        for pairs in &list.pairs {
+            let first_own = if std::ptr::eq(pairs, &list.pairs[k - 1]) {
+                pairs.iter().take_while(|p| wraps(p)).count()
+            } else {
+                0
+            };
+            assert!(!pairs[first_own..].iter().any(wraps));
+            assert!(pairs[..first_own].windows(2).all(|w| w[0].0 <= w[1].0));
+            assert!(pairs[first_own..].windows(2).all(|w| w[0].0 <= w[1].0));
+        }
     }
 
     fn random_in_ball(rng: &mut ChaCha8Rng) -> DVec3 {
