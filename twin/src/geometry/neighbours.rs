@@ -175,7 +175,9 @@ impl NeighbourList {
         // list is then its own pairs in the order of i, after the wrapping ones if it is the
         // last slab (their i lie in slab 0): the order of a search bead by bead, for any
         // thread count.
-        let found: Vec<(Vec<(u32, u32)>, Vec<(u32, u32)>)> = (0..k)
+        // Per slab: (its own pairs, the pairs that wrap to the last slab).
+        type Found = (Vec<(u32, u32)>, Vec<(u32, u32)>);
+        let found: Vec<Found> = (0..k)
             .into_par_iter()
             .map(|s| {
                 let (mut own, mut wrapping) = (Vec::new(), Vec::new());
