@@ -180,7 +180,8 @@ impl ContactSolver {
         let bodies = BodyPtr::for_solve(velocity, spin, &mut self.stamps, self.beads);
         let spin_on = settings.spin();
         let threads = rayon::current_num_threads();
-        let way = if threads > 1 && self.parallel() {
+        let may_team = threads > 1 && self.parallel();
+        let way = if may_team {
             self.chooser.next()
         } else {
             passes::Way::Serial
@@ -211,7 +212,7 @@ impl ContactSolver {
             let result = solve_phases(&mut passes, &mut epochs, &kernel, settings, bodies, spin_on);
             (result, epochs)
         };
-        if threads > 1 && self.parallel() {
+        if may_team {
             self.chooser
                 .took(way, contacts, started.elapsed().as_secs_f64());
         }
