@@ -1089,8 +1089,10 @@ fn the_surrogate_tier_keeps_to_wall_time_and_refuses_outside_its_envelope() {
         assert!(stamps == want, "{topic}: {} of 3000 samples", stamps.len());
     }
 
-    // Paced to wall time: sim stamps against the probe's monotonic receive clock, from the
-    // first to the last second (discovery and the start are over by then).
+    // Paced to wall time: sim stamps against the probe's monotonic receive clock, from
+    // 0.5 s of sim time on (discovery and the start are over by then). The rate is the
+    // least-squares slope of sim time over receive time, so one sample the probe took late
+    // (its callbacks run in Python) does not stand for the pacing of all the others.
     let received: Vec<(f64, f64)> = doc["load_cell_received_monotonic_ns"]
         .as_array()
         .unwrap()
@@ -1098,12 +1100,19 @@ fn the_surrogate_tier_keeps_to_wall_time_and_refuses_outside_its_envelope() {
         .map(|r| (r[0].as_f64().unwrap() * 1e-9, r[1].as_f64().unwrap() * 1e-9))
         .filter(|(sim, _)| (0.5..=3.0).contains(sim))
         .collect();
-    let (first, last) = (received.first().unwrap(), received.last().unwrap());
-    let rate = (last.0 - first.0) / (last.1 - first.1);
+    let n = received.len() as f64;
+    let (sim_mean, wall_mean) = received
+        .iter()
+        .fold((0.0, 0.0), |(s, w), r| (s + r.0 / n, w + r.1 / n));
+    let (covariance, wall_variance) = received.iter().fold((0.0, 0.0), |(c, v), r| {
+        let dw = r.1 - wall_mean;
+        (c + (r.0 - sim_mean) * dw, v + dw * dw)
+    });
+    let rate = covariance / wall_variance;
     assert!(
         (0.95..=1.05).contains(&rate),
-        "sim time ran at {rate} x wall time over {} s",
-        last.0 - first.0
+        "sim time ran at {rate} x wall time over {} samples",
+        received.len()
     );
 
     // In the envelope: acts at its stamp. Outside: refused with the envelope named.
