@@ -207,15 +207,9 @@ impl NeighbourList {
                 (own, wrapping)
             })
             .collect();
-        let mut lists: Vec<Vec<(u32, u32)>> = Vec::with_capacity(k);
-        let mut wrapping = Vec::new();
-        for (s, (own, wraps)) in found.into_iter().enumerate() {
-            if s == 0 {
-                wrapping = wraps;
-            }
-            lists.push(own);
-        }
-        if !wrapping.is_empty() {
+        let (mut lists, wraps): (Vec<_>, Vec<_>) = found.into_iter().unzip();
+        // Only slab 0's pairs wrap; they go first in the last slab's list.
+        if let Some(mut wrapping) = wraps.into_iter().next().filter(|w| !w.is_empty()) {
             let last = lists.last_mut().expect("a pair wraps, so there are slabs");
             wrapping.append(last);
             *last = wrapping;

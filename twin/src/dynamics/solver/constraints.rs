@@ -118,18 +118,17 @@ impl SlabContacts {
 }
 
 impl PairContact {
-    /// Whether this contact's update at normal speed `un` would change nothing, so that a
-    /// sweep may pass it by: it carries no impulse, none is forced on it, and it closes no
-    /// faster than its target. Its normal impulse would then clamp to zero, and friction
-    /// with it; every change would be zero, so passing by gives the same numbers bit for
-    /// bit. Most contacts in reach are of this kind (at 0.5 us on the paper scene about 97 %
-    /// of them end the step without impulse).
+    /// Whether this contact's update at normal speed `un` would change nothing
+    /// ([`stays_unloaded`]).
     #[inline(always)]
     pub fn stays_unloaded(&self, un: f64) -> bool {
-        self.lambda == 0.0
-            && self.lambda_min == 0.0
-            && self.friction == DVec3::ZERO
-            && un >= self.target_m_s
+        stays_unloaded(
+            self.lambda,
+            self.lambda_min,
+            self.friction,
+            self.target_m_s,
+            un,
+        )
     }
 
     /// The constraint of a detected pair; `warm`: last step's impulses of that pair.
@@ -160,14 +159,17 @@ impl PairContact {
 }
 
 impl WallContact {
-    /// Whether this contact's update at normal speed `un` would change nothing: see
-    /// [`PairContact::stays_unloaded`].
+    /// Whether this contact's update at normal speed `un` would change nothing
+    /// ([`stays_unloaded`]).
     #[inline(always)]
     pub fn stays_unloaded(&self, un: f64) -> bool {
-        self.lambda == 0.0
-            && self.lambda_min == 0.0
-            && self.friction == DVec3::ZERO
-            && un >= self.target_m_s
+        stays_unloaded(
+            self.lambda,
+            self.lambda_min,
+            self.friction,
+            self.target_m_s,
+            un,
+        )
     }
 
     /// The constraint of a detected bead-wall pair; `warm`: last step's impulses.
@@ -193,6 +195,17 @@ impl WallContact {
             resting: warm.lambda > 0.0,
         }
     }
+}
+
+/// Whether a contact's update at normal speed `un` would change nothing, so that a sweep
+/// may pass it by: it carries no impulse (`lambda`, `friction`), none is forced on it
+/// (`lambda_min`), and it closes no faster than its target. Its normal impulse would then
+/// clamp to zero, and friction with it; every change would be zero, so passing by gives the
+/// same numbers bit for bit. Most contacts in reach are of this kind (at 0.5 us on the paper
+/// scene about 97 % of them end the step without impulse).
+#[inline(always)]
+fn stays_unloaded(lambda: f64, lambda_min: f64, friction: DVec3, target_m_s: f64, un: f64) -> bool {
+    lambda == 0.0 && lambda_min == 0.0 && friction == DVec3::ZERO && un >= target_m_s
 }
 
 /// Compression-phase target and restitution of a contact, from its approach speed and gap.

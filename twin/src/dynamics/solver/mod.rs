@@ -186,7 +186,6 @@ impl ContactSolver {
         } else {
             passes::Way::Serial
         };
-        let contacts = self.contact_count();
         let started = Instant::now();
         let (result, epochs) = if way == passes::Way::Team {
             let team = passes::Team::new(threads, &mut self.slabs, &mut self.lid, lid);
@@ -213,8 +212,8 @@ impl ContactSolver {
             (result, epochs)
         };
         if may_team {
-            self.chooser
-                .took(way, contacts, started.elapsed().as_secs_f64());
+            let seconds = started.elapsed().as_secs_f64();
+            self.chooser.took(way, self.contact_count(), seconds);
         }
         self.epochs = epochs;
         self.remember();
