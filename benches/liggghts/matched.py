@@ -46,7 +46,8 @@ def one_run(a, code, step, seed):
         return read_liggghts(d)[0]
     path = os.path.join(d, "twin.json")
     if not os.path.exists(path):
-        run_twin(a.twin, d, a.speed, a.warmup, a.measure, seed, [f"time.step_s={step}"])
+        run_twin(a.twin, d, a.speed, a.warmup, a.measure, seed,
+                 [f"time.step_s={step}"] + a.twin_set)
     return read_twin(path)[0]
 
 
@@ -92,7 +93,8 @@ def accuracy(a):
     with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         results = dict(zip(jobs, pool.map(lambda job: one_run(a, *job), jobs)))
     summary = {"speed_m_s": a.speed, "modulus_pa": a.modulus, "warmup_s": a.warmup,
-               "measure_s": a.measure, "seeds": a.seeds, "tolerance": TOLERANCE}
+               "measure_s": a.measure, "seeds": a.seeds, "tolerance": TOLERANCE,
+               "twin_set": a.twin_set}
     for code, steps in (("twin", a.twin_steps), ("liggghts", a.liggghts_steps)):
         ladder = [{"step_s": s, "channels": seed_mean([results[(code, s, k)] for k in a.seeds])}
                   for s in steps]
@@ -118,12 +120,16 @@ def time_liggghts(a, step, cores, round_no):
     return float(loops[-1]) / a.stretch
 
 
+def twin_sets(a):
+    return [arg for kv in a.twin_set for arg in ("--set", kv)]
+
+
 def time_twin(a, step, cores, checkpoint, round_no):
     path = os.path.join(a.out, f"timing_twin_{cores}threads_round{round_no}.json")
     cmd = [a.twin, "simulate", "--scene", os.path.join(REPO, "scenes", "fixed_gap.toml"),
            "--set", f"drive.speed_m_s={a.speed}", "--set", "effects.centripetal=false",
            "--set", f"time.step_s={step}", "--load-state", checkpoint,
-           "--sim-time", str(a.stretch), "--json", path]
+           "--sim-time", str(a.stretch), "--json", path] + twin_sets(a)
     subprocess.run(cmd, check=True, env={**os.environ, "RAYON_NUM_THREADS": str(cores)},
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     with open(path) as f:
@@ -139,7 +145,7 @@ def timing(a):
         subprocess.run([a.twin, "simulate", "--scene", os.path.join(REPO, "scenes", "fixed_gap.toml"),
                         "--set", f"drive.speed_m_s={a.speed}", "--set", "effects.centripetal=false",
                         "--set", f"time.step_s={twin_step}", "--sim-time", str(a.timing_warmup),
-                        "--save-state", checkpoint], check=True, stdout=subprocess.DEVNULL,
+                        "--save-state", checkpoint] + twin_sets(a), check=True, stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL)
     rows = []
     for round_no in range(1, a.rounds + 1):
@@ -216,6 +222,9 @@ def main():
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
     p.add_argument("--twin-steps", type=float, nargs="+", default=TWIN_STEPS)
     p.add_argument("--liggghts-steps", type=float, nargs="+", default=LIGGGHTS_STEPS)
+    p.add_argument("--twin-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a further scene override for every twin run (repeatable), e.g. "
+                   "contact.solver_iterations=512 for a solve that converges")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--cores", type=int, nargs="+", default=[1, 2])
