@@ -72,6 +72,16 @@ fn the_paper_scene_is_identical_on_one_two_and_three_threads() {
 }
 
 #[test]
+fn chained_impacts_are_identical_on_one_and_three_threads() {
+    // Further restitution rounds are further passes of the team, in the same order.
+    let sets = ["contact.restitution_rounds=4"];
+    let (state1, summary1) = run(1, "paper.toml", &sets, 300);
+    let (state3, summary3) = run(3, "paper.toml", &sets, 300);
+    assert_eq!(state1, state3, "bead states differ between 1 and 3 threads");
+    assert_eq!(summary1, summary3);
+}
+
+#[test]
 fn the_sheared_paper_bed_under_its_lid_is_identical_on_one_and_two_threads() {
     // From the pre-sheared checkpoint: thousands of contacts, hundreds of them with the
     // inertial lid, which one thread of the parallel solve sweeps while the other waits.

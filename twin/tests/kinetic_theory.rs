@@ -1,6 +1,7 @@
 //! The fully periodic box against kinetic theory: conservation for elastic frictionless
-//! beads, the Enskog collision frequency and Carnahan-Starling pressure at solid fraction
-//! 0.3 (which catches missed collisions), and Haff's cooling law for e < 1.
+//! beads (at solid fraction 0.3, and dense at 0.5 with chained impacts), the Enskog
+//! collision frequency and Carnahan-Starling pressure at solid fraction 0.3 (which catches
+//! missed collisions), and Haff's cooling law for e < 1.
 
 mod common;
 
@@ -82,6 +83,41 @@ fn elastic_frictionless_box_conserves_momentum_and_energy() {
     }
     let mean = drift_sum / seeds.count() as f64;
     assert!(mean.abs() < 6e-3, "mean kinetic energy drift {mean:e}");
+}
+
+/// Relative change of the kinetic energy of the elastic box at solid fraction 0.5, over
+/// 0.02 s at a 5 us step (about 100 collisions a bead), after 1 ms for the packing's
+/// touching clusters to part.
+fn dense_elastic_energy_drift(sets: &[&str]) -> f64 {
+    let mut all = vec![
+        "beads.solid_fraction=0.5",
+        "time.step_s=5e-6",
+        "contact.solver_iterations=512",
+        "contact.solver_tolerance=5e-7",
+    ];
+    all.extend_from_slice(sets);
+    let mut twin = Twin::new(&box_scene(&all)).unwrap();
+    twin.advance(200);
+    let e0 = twin.beads().kinetic_energy_j(twin.material());
+    twin.advance(4000);
+    let e1 = twin.beads().kinetic_energy_j(twin.material());
+    assert!(twin.summary().collision_frequency_hz > 2000.0);
+    (e1 - e0) / e0
+}
+
+#[test]
+fn a_dense_elastic_gas_keeps_its_energy_when_chained_impacts_rebound() {
+    // At solid fraction 0.5 a bead struck within a step often strikes the next one within
+    // the same step. With one restitution round that second contact only closes its gap
+    // and stops: plastic, even at e = 1. Measured (this box, converged solve): one round
+    // loses 17 % of the kinetic energy in these 0.02 s; four rounds, 4.5e-8.
+    let chained = dense_elastic_energy_drift(&["contact.restitution_rounds=4"]);
+    assert!(
+        chained.abs() < 1e-3,
+        "chained impacts: energy drift {chained:e}"
+    );
+    let plastic = dense_elastic_energy_drift(&[]);
+    assert!(plastic < -0.05, "one round: energy drift {plastic:e}");
 }
 
 #[test]

@@ -223,6 +223,7 @@ impl Twin {
             margin_m: 1e-3 * d,
             slop_m: c.overlap_slop * d,
             warm_start: c.warm_start,
+            restitution_rounds: c.restitution_rounds,
         };
         let mut body_forces: Vec<Box<dyn BodyForce>> = Vec::new();
         if let Effect::On(g) = &scene.effects.gravity {

@@ -109,6 +109,15 @@ pub struct Contact {
     /// Fraction of last step's impulses a persisting resting contact starts from (warm
     /// start: a loaded bed needs the same impulses step after step); 0 switches it off.
     pub warm_start: f64,
+    /// Restitution rounds per step (1 to 16). 1 (the paper's operator, and the default): every
+    /// impact, and every contact pressed as hard as an impact in the compression sweeps, is
+    /// given back e times its compression impulse once; a contact that another collision of
+    /// the step knocks into touching closes its gap and stops there, plastic, even at
+    /// e = 1. More: such a knocked contact is an impact (it stops approaching), and each
+    /// further round gives back e times the impulse the last round's sweeps pressed into
+    /// any contact, so a chain of collisions inside one step bounces instead of ending
+    /// plastic (an elastic gas then keeps its energy; see the physics page).
+    pub restitution_rounds: u32,
     /// Scenes written before the thresholds were relative gave them in m/s. Read by
     /// [`Scene::from_toml`] as that speed at the scene's own speed scale (its
     /// `drive.speed_m_s`), so such a scene runs as before at its own speed; never written.
@@ -300,6 +309,7 @@ impl Default for Contact {
             overlap_slop: 1.0e-4,
             skin: 0.1,
             warm_start: 1.0,
+            restitution_rounds: 1,
             bounce_threshold_m_s: None,
             solver_tolerance_m_s: None,
         }
@@ -505,6 +515,9 @@ impl Scene {
         if physics.contact.tangential_restitution == 0.0 {
             text = text.replacen("\ntangential_restitution = 0.0\n", "\n", 1);
         }
+        if physics.contact.restitution_rounds == 1 {
+            text = text.replacen("\nrestitution_rounds = 1\n", "\n", 1);
+        }
         Sha256::digest(text.as_bytes())[..8]
             .iter()
             .map(|b| format!("{b:02x}"))
@@ -641,6 +654,12 @@ impl Scene {
         range("contact.overlap_slop", self.contact.overlap_slop, 0.0, 0.05)?;
         range("contact.skin", self.contact.skin, 0.01, 1.0)?;
         range("contact.warm_start", self.contact.warm_start, 0.0, 1.0)?;
+        range(
+            "contact.restitution_rounds",
+            self.contact.restitution_rounds as f64,
+            1.0,
+            16.0,
+        )?;
         range(
             "contact.tangential_restitution",
             self.contact.tangential_restitution,

@@ -118,6 +118,18 @@ impl SlabContacts {
 }
 
 impl PairContact {
+    /// Turns this contact into an impact if it has been knocked into touching
+    /// ([`knocked_into_contact`]) and the scene asks for chained impacts.
+    #[inline(always)]
+    pub fn strike_if_knocked(&mut self, un: f64, k: &Kernel) {
+        if k.chains
+            && knocked_into_contact(self.target_m_s, un, self.impact, self.resting, k.bounce_m_s)
+        {
+            self.target_m_s = 0.0;
+            self.impact = true;
+        }
+    }
+
     /// Whether this contact's update at normal speed `un` would change nothing
     /// ([`stays_unloaded`]).
     #[inline(always)]
@@ -159,6 +171,18 @@ impl PairContact {
 }
 
 impl WallContact {
+    /// Turns this contact into an impact if it has been knocked into touching
+    /// ([`knocked_into_contact`]) and the scene asks for chained impacts.
+    #[inline(always)]
+    pub fn strike_if_knocked(&mut self, un: f64, k: &Kernel) {
+        if k.chains
+            && knocked_into_contact(self.target_m_s, un, self.impact, self.resting, k.bounce_m_s)
+        {
+            self.target_m_s = 0.0;
+            self.impact = true;
+        }
+    }
+
     /// Whether this contact's update at normal speed `un` would change nothing
     /// ([`stays_unloaded`]).
     #[inline(always)]
@@ -208,6 +232,22 @@ fn stays_unloaded(lambda: f64, lambda_min: f64, friction: DVec3, target_m_s: f64
     lambda == 0.0 && lambda_min == 0.0 && friction == DVec3::ZERO && un >= target_m_s
 }
 
+/// Whether a contact that was neither an impact nor resting at the start of the step is
+/// now closing its whole gap within it, faster than the bounce threshold: another
+/// collision of the step has knocked one of its bodies into the other (a chained impact).
+/// Its speculative target would let it close the gap and stop there, plastic; as an impact
+/// it stops approaching and rebounds in the next restitution round.
+#[inline(always)]
+pub(super) fn knocked_into_contact(
+    target_m_s: f64,
+    un: f64,
+    impact: bool,
+    resting: bool,
+    bounce_m_s: f64,
+) -> bool {
+    !impact && !resting && target_m_s < 0.0 && un < target_m_s && -un > bounce_m_s
+}
+
 /// Compression-phase target and restitution of a contact, from its approach speed and gap.
 /// An impact must stop approaching (and will be given back e times its compression
 /// impulse); any other contact may close at most its gap within the step.
@@ -244,6 +284,11 @@ pub(super) struct Kernel {
     pub rebound_wall: f64,
     /// The solver tolerance (a speed), for the residuals of the record.
     pub tolerance_m_s: f64,
+    /// The bounce threshold (a speed).
+    pub bounce_m_s: f64,
+    /// Contacts knocked into touching within the step become impacts
+    /// (`contact.restitution_rounds` above 1).
+    pub chains: bool,
 }
 
 impl Kernel {
@@ -265,6 +310,8 @@ impl Kernel {
             rebound_pair: 0.5 * m.mass_kg * s.bounce_threshold_m_s,
             rebound_wall: m.mass_kg * s.bounce_threshold_m_s,
             tolerance_m_s: s.tolerance_m_s,
+            bounce_m_s: s.bounce_threshold_m_s,
+            chains: s.restitution_rounds > 1,
         }
     }
 }

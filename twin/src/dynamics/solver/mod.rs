@@ -86,6 +86,8 @@ pub struct SolverSettings {
     pub slop_m: f64,
     /// Fraction of last step's impulse a persisting resting contact starts from.
     pub warm_start: f64,
+    /// Restitution rounds per step (`contact.restitution_rounds`).
+    pub restitution_rounds: u32,
 }
 
 impl SolverSettings {
@@ -340,20 +342,27 @@ fn solve_phases(
             |contacts, lid| warm::warm_lid(contacts, kernel, bodies, lid, spin_on),
         );
     }
-    let (compression, ok) = sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, true);
-    let epoch = epochs.epoch;
-    let lid_stamp = &mut epochs.lid_stamp;
-    let rebound = passes.by_parity(
-        |slab| restitution::restitute_slab(slab, kernel, bodies, epoch),
-        |contacts, lid| restitution::restitute_lid(contacts, kernel, bodies, lid, epoch, lid_stamp),
-    );
-    if rebound.1 == 0.0 {
-        return (compression, ok);
+    let (mut sweeps_done, mut ok) =
+        sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, true);
+    for round in 0..settings.restitution_rounds {
+        let epoch = epochs.epoch;
+        let lid_stamp = &mut epochs.lid_stamp;
+        let rebound = passes.by_parity(
+            |slab| restitution::restitute_slab(slab, kernel, bodies, epoch, round),
+            |contacts, lid| {
+                restitution::restitute_lid(contacts, kernel, bodies, lid, epoch, lid_stamp, round)
+            },
+        );
+        if rebound.1 == 0.0 {
+            break;
+        }
+        // Only contacts near a rebound need more sweeps.
+        let (more, converged) =
+            sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, false);
+        sweeps_done += more;
+        ok &= converged;
     }
-    // Only contacts near a rebound need more sweeps.
-    let (restitution, ok2) =
-        sweeps::sweeps(passes, epochs, kernel, settings, bodies, spin_on, false);
-    (compression + restitution, ok && ok2)
+    (sweeps_done, ok)
 }
 
 /// Small fixtures for the solver's unit tests.
@@ -395,6 +404,7 @@ mod testing {
             margin_m: 1e-6,
             slop_m: 1e-7,
             warm_start: 1.0,
+            restitution_rounds: 1,
         }
     }
 
@@ -457,6 +467,74 @@ mod testing {
             restitution: 0.8,
             impact: false,
             resting: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+
+    use super::testing::{material, pair, settings, Bodies};
+    use super::*;
+
+    /// Bead 0 strikes bead 1 (touching) at 1 m/s along x; bead 2 rests 0.7 um beyond bead 1,
+    /// so that bead 1 reaches it only after its rebound, within the same 1 us step.
+    /// Frictionless, e = 1; returns the velocities after the solve.
+    fn chain(rounds: u32) -> Vec<DVec3> {
+        let m = material();
+        let mut s = settings();
+        s.friction_bead = None;
+        s.friction_wall = None;
+        s.restitution_rounds = rounds;
+        let k = Kernel::new(&m, &s);
+        let mut bodies = Bodies::at_rest(3);
+        bodies.velocity[0] = DVec3::X;
+        let mut slab = SlabContacts::default();
+        let mut strike = pair(0, 1, DVec3::X);
+        strike.impact = true;
+        strike.restitution = 1.0;
+        let mut beyond = pair(1, 2, DVec3::X);
+        beyond.target_m_s = -0.7e-6 / s.step_s;
+        beyond.restitution = 1.0;
+        slab.push_pair(strike);
+        slab.push_pair(beyond);
+        let mut slabs = [slab];
+        let mut no_lid = None;
+        let mut passes = passes::Serial {
+            slabs: &mut slabs,
+            lid_contacts: &mut [],
+            lid: &mut no_lid,
+        };
+        let mut epochs = Epochs::default();
+        solve_phases(&mut passes, &mut epochs, &k, &s, bodies.ptr(), false);
+        bodies.velocity
+    }
+
+    fn kinetic(v: &[DVec3]) -> f64 {
+        v.iter().map(|v| v.length_squared()).sum()
+    }
+
+    #[test]
+    fn a_chain_of_elastic_impacts_within_a_step_bounces_with_more_than_one_round() {
+        // One round: bead 1 may close its 0.7 um gap (0.7 m/s) and stops there, so its
+        // second collision is plastic: a quarter of the energy is lost at e = 1.
+        let one = chain(1);
+        assert!((one[0].x - 0.0).abs() < 1e-12);
+        assert!((one[1].x - 0.85).abs() < 1e-12 && (one[2].x - 0.15).abs() < 1e-12);
+        assert!(kinetic(&one) < 0.75);
+        // Two rounds: the knocked contact is an impact and rebounds; the momentum passes
+        // down the chain as in two collisions in sequence, and the energy is kept.
+        let two = chain(2);
+        assert!(
+            two[0].length() < 1e-12 && two[1].length() < 1e-12,
+            "{two:?}"
+        );
+        assert!((two[2].x - 1.0).abs() < 1e-12, "{two:?}");
+        assert!((kinetic(&two) - 1.0).abs() < 1e-12);
+        for v in [&one, &two] {
+            let momentum: DVec3 = v.iter().sum();
+            assert!((momentum - DVec3::X).length() < 1e-12);
         }
     }
 }

@@ -14,6 +14,25 @@ fn rebounds(lambda: f64, impact: bool, resting: bool, threshold: f64) -> bool {
     lambda > 0.0 && (impact || (!resting && lambda > threshold))
 }
 
+/// Whether a contact rebounds in restitution round `round`: in the first, as
+/// [`rebounds`]; in a later one, a contact (not resting) pressed beyond its held impulse by
+/// more than an impact at the bounce threshold: a new collision within the step.
+#[inline(always)]
+fn rebounds_in(
+    round: u32,
+    lambda: f64,
+    lambda_min: f64,
+    impact: bool,
+    resting: bool,
+    threshold: f64,
+) -> bool {
+    if round == 0 {
+        rebounds(lambda, impact, resting, threshold)
+    } else {
+        !resting && lambda - lambda_min > threshold
+    }
+}
+
 /// Gives every rebounding contact of a slab back `e` times its compression impulse, and
 /// holds it there; returns (0, rebounds).
 pub(super) fn restitute_slab(
@@ -21,14 +40,31 @@ pub(super) fn restitute_slab(
     k: &Kernel,
     bodies: BodyPtr,
     epoch: u64,
+    round: u32,
 ) -> (f64, f64) {
     let mut count = 0.0f64;
-    let pair_rebounds =
-        |c: &&mut PairContact| rebounds(c.lambda, c.impact, c.resting, k.rebound_pair);
-    let wall_rebounds =
-        |c: &&mut WallContact| rebounds(c.lambda, c.impact, c.resting, k.rebound_wall);
+    let pair_rebounds = |c: &&mut PairContact| {
+        rebounds_in(
+            round,
+            c.lambda,
+            c.lambda_min,
+            c.impact,
+            c.resting,
+            k.rebound_pair,
+        )
+    };
+    let wall_rebounds = |c: &&mut WallContact| {
+        rebounds_in(
+            round,
+            c.lambda,
+            c.lambda_min,
+            c.impact,
+            c.resting,
+            k.rebound_wall,
+        )
+    };
     for c in slab.pairs.iter_mut().filter(pair_rebounds) {
-        let dl = c.restitution * c.lambda;
+        let dl = c.restitution * (c.lambda - c.lambda_min);
         c.lambda += dl;
         c.lambda_min = c.lambda;
         // SAFETY: slab rule (`bodies`): i != j, both below the detected bead count, and no
@@ -50,7 +86,7 @@ pub(super) fn restitute_slab(
         count += 1.0;
     }
     for c in slab.walls.iter_mut().filter(wall_rebounds) {
-        let dl = c.restitution * c.lambda;
+        let dl = c.restitution * (c.lambda - c.lambda_min);
         c.lambda += dl;
         c.lambda_min = c.lambda;
         // SAFETY: slab rule (`bodies`): the bead lies in this slab's own range.
@@ -71,15 +107,22 @@ pub(super) fn restitute_lid(
     lid: &mut Lid,
     epoch: u64,
     lid_stamp: &mut u64,
+    round: u32,
 ) -> (f64, f64) {
     let inv_lid_mass = 1.0 / lid.mass_kg();
     let mut count = 0.0f64;
     let threshold = k.rebound_wall;
-    for c in contacts
-        .iter_mut()
-        .filter(|c| rebounds(c.lambda, c.impact, c.resting, threshold))
-    {
-        let dl = c.restitution * c.lambda;
+    for c in contacts.iter_mut().filter(|c| {
+        rebounds_in(
+            round,
+            c.lambda,
+            c.lambda_min,
+            c.impact,
+            c.resting,
+            threshold,
+        )
+    }) {
+        let dl = c.restitution * (c.lambda - c.lambda_min);
         c.lambda += dl;
         c.lambda_min = c.lambda;
         // SAFETY: the lid pass runs alone, after both parity passes have joined; the bead
@@ -121,7 +164,7 @@ mod tests {
             threshold: 0.0,
         };
         sweep_slab::<false>(&mut slab, &k, bodies.ptr(), pass);
-        let (_, count) = restitute_slab(&mut slab, &k, bodies.ptr(), 2);
+        let (_, count) = restitute_slab(&mut slab, &k, bodies.ptr(), 2, 0);
         assert_eq!(count, 1.0);
         let separating = (bodies.velocity[1] - bodies.velocity[0]).x;
         assert!((separating - 0.9).abs() < 1e-12, "{separating}");
@@ -165,7 +208,7 @@ mod tests {
             threshold: 0.0,
         };
         sweep_slab::<true>(&mut slab, &k, bodies.ptr(), pass(1));
-        restitute_slab(&mut slab, &k, bodies.ptr(), 2);
+        restitute_slab(&mut slab, &k, bodies.ptr(), 2, 0);
         sweep_slab::<true>(&mut slab, &k, bodies.ptr(), pass(3));
         let (after, normal) = slip(&bodies);
         (before, after, normal)
@@ -221,8 +264,15 @@ mod tests {
         c.lambda = 0.2 * m.mass_kg;
         let mut contacts = vec![c];
         let mut lid_stamp = 0;
-        let (_, count) =
-            restitute_lid(&mut contacts, &k, bodies.ptr(), &mut lid, 3, &mut lid_stamp);
+        let (_, count) = restitute_lid(
+            &mut contacts,
+            &k,
+            bodies.ptr(),
+            &mut lid,
+            3,
+            &mut lid_stamp,
+            0,
+        );
         assert_eq!(count, 1.0);
         let dl = 0.8 * 0.2 * m.mass_kg;
         assert!((bodies.velocity[0].y + dl / m.mass_kg).abs() < 1e-12);

@@ -123,6 +123,7 @@ pub(super) fn sweep_slab<const SPIN: bool>(
             visits += 1.0;
             continue;
         }
+        c.strike_if_knocked(un, k);
         let new_lambda = (c.lambda + k.mass_n_pair * (c.target_m_s - un)).max(c.lambda_min);
         let dl = new_lambda - c.lambda;
         c.lambda = new_lambda;
@@ -201,6 +202,7 @@ pub(super) fn sweep_wall<const SPIN: bool>(
     if c.stays_unloaded(un) {
         return (0.0, c.lambda);
     }
+    c.strike_if_knocked(un, k);
     let new_lambda = (c.lambda + mass_n * (c.target_m_s - un)).max(c.lambda_min);
     let dl = new_lambda - c.lambda;
     c.lambda = new_lambda;
