@@ -122,12 +122,7 @@ impl PairContact {
     /// ([`knocked_into_contact`]) and the scene asks for chained impacts.
     #[inline(always)]
     pub fn strike_if_knocked(&mut self, un: f64, k: &Kernel) {
-        if k.chains
-            && knocked_into_contact(self.target_m_s, un, self.impact, self.resting, k.bounce_m_s)
-        {
-            self.target_m_s = 0.0;
-            self.impact = true;
-        }
+        strike_if_knocked(&mut self.target_m_s, &mut self.impact, self.resting, un, k);
     }
 
     /// Whether this contact's update at normal speed `un` would change nothing
@@ -175,12 +170,7 @@ impl WallContact {
     /// ([`knocked_into_contact`]) and the scene asks for chained impacts.
     #[inline(always)]
     pub fn strike_if_knocked(&mut self, un: f64, k: &Kernel) {
-        if k.chains
-            && knocked_into_contact(self.target_m_s, un, self.impact, self.resting, k.bounce_m_s)
-        {
-            self.target_m_s = 0.0;
-            self.impact = true;
-        }
+        strike_if_knocked(&mut self.target_m_s, &mut self.impact, self.resting, un, k);
     }
 
     /// Whether this contact's update at normal speed `un` would change nothing
@@ -246,6 +236,16 @@ pub(super) fn knocked_into_contact(
     bounce_m_s: f64,
 ) -> bool {
     !impact && !resting && target_m_s < 0.0 && un < target_m_s && -un > bounce_m_s
+}
+
+/// Makes a knocked contact ([`knocked_into_contact`]) an impact, if the scene asks for
+/// chained impacts.
+#[inline(always)]
+fn strike_if_knocked(target_m_s: &mut f64, impact: &mut bool, resting: bool, un: f64, k: &Kernel) {
+    if k.chains && knocked_into_contact(*target_m_s, un, *impact, resting, k.bounce_m_s) {
+        *target_m_s = 0.0;
+        *impact = true;
+    }
 }
 
 /// Compression-phase target and restitution of a contact, from its approach speed and gap.

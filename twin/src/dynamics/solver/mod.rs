@@ -21,7 +21,11 @@
 //! Impulses are accumulated and clamped (normal >= 0, friction inside the Coulomb cone), so
 //! a contact that was pushed too hard in an early sweep gives impulse back later. Impacts
 //! are then given back `e` times their compression impulse ([`restitution`]); resting
-//! contacts start from last step's impulses ([`warm`]).
+//! contacts start from last step's impulses ([`warm`]). With `restitution_rounds` above 1,
+//! a contact that another collision of the step knocks into touching becomes an impact
+//! too, and each further round gives back `e` times what the last round's sweeps pressed
+//! into any contact, so chains of collisions within one step bounce instead of ending
+//! plastic.
 //!
 //! **Order and parallelism.** Contacts are grouped by slab (see
 //! [`crate::geometry::Slabs`]); even slabs are swept in parallel, then odd slabs, then the

@@ -1,5 +1,6 @@
 //! The restitution phase (Poisson's hypothesis): after the compression sweeps every impact
-//! is given back `e` times its compression impulse and held at least there.
+//! is given back `e` times its compression impulse and held at least there. Later rounds
+//! (chained impacts) give back `e` times what the sweeps since pressed beyond that hold.
 
 use crate::dynamics::Lid;
 
@@ -33,8 +34,8 @@ fn rebounds_in(
     }
 }
 
-/// Gives every rebounding contact of a slab back `e` times its compression impulse, and
-/// holds it there; returns (0, rebounds).
+/// Gives every rebounding contact of a slab back `e` times its compression impulse (in a
+/// later round: the impulse beyond its hold), and holds it there; returns (0, rebounds).
 pub(super) fn restitute_slab(
     slab: &mut SlabContacts,
     k: &Kernel,
