@@ -34,6 +34,16 @@ fn rebounds_in(
     }
 }
 
+/// Gives a rebounding contact back `e` times what it was pressed beyond its hold (its whole
+/// compression impulse in the first round) and holds it there; returns that impulse.
+#[inline(always)]
+fn give_back(lambda: &mut f64, lambda_min: &mut f64, restitution: f64) -> f64 {
+    let dl = restitution * (*lambda - *lambda_min);
+    *lambda += dl;
+    *lambda_min = *lambda;
+    dl
+}
+
 /// Gives every rebounding contact of a slab back `e` times its compression impulse (in a
 /// later round: the impulse beyond its hold), and holds it there; returns (0, rebounds).
 pub(super) fn restitute_slab(
@@ -65,9 +75,7 @@ pub(super) fn restitute_slab(
         )
     };
     for c in slab.pairs.iter_mut().filter(pair_rebounds) {
-        let dl = c.restitution * (c.lambda - c.lambda_min);
-        c.lambda += dl;
-        c.lambda_min = c.lambda;
+        let dl = give_back(&mut c.lambda, &mut c.lambda_min, c.restitution);
         // SAFETY: slab rule (`bodies`): i != j, both below the detected bead count, and no
         // other thread touches this slab's beads during this parity pass.
         let (vi, vj) = unsafe {
@@ -87,9 +95,7 @@ pub(super) fn restitute_slab(
         count += 1.0;
     }
     for c in slab.walls.iter_mut().filter(wall_rebounds) {
-        let dl = c.restitution * (c.lambda - c.lambda_min);
-        c.lambda += dl;
-        c.lambda_min = c.lambda;
+        let dl = give_back(&mut c.lambda, &mut c.lambda_min, c.restitution);
         // SAFETY: slab rule (`bodies`): the bead lies in this slab's own range.
         let v = unsafe { &mut *bodies.velocity.add(c.bead as usize) };
         *v -= c.wall.normal() * (dl * k.inv_mass);
@@ -123,9 +129,7 @@ pub(super) fn restitute_lid(
             threshold,
         )
     }) {
-        let dl = c.restitution * (c.lambda - c.lambda_min);
-        c.lambda += dl;
-        c.lambda_min = c.lambda;
+        let dl = give_back(&mut c.lambda, &mut c.lambda_min, c.restitution);
         // SAFETY: the lid pass runs alone, after both parity passes have joined; the bead
         // is below the detected count.
         let v = unsafe { &mut *bodies.velocity.add(c.bead as usize) };
