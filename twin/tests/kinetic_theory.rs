@@ -1,7 +1,8 @@
 //! The fully periodic box against kinetic theory: conservation for elastic frictionless
 //! beads (at solid fraction 0.3, and dense at 0.5 with chained impacts), the Enskog
 //! collision frequency and Carnahan-Starling pressure at solid fraction 0.3 (which catches
-//! missed collisions), and Haff's cooling law for e < 1.
+//! missed collisions), the dense gas's pressure and its first-order step error at 0.5, and
+//! Haff's cooling law for e < 1.
 
 mod common;
 
@@ -118,6 +119,63 @@ fn a_dense_elastic_gas_keeps_its_energy_when_chained_impacts_rebound() {
     );
     let plastic = dense_elastic_energy_drift(&[]);
     assert!(plastic < -0.05, "one round: energy drift {plastic:e}");
+}
+
+/// The dense elastic gas (solid fraction 0.5, rms bead speed about 1 m/s, chained impacts,
+/// a tight converged solve) at step `step_s`: (collisional pressure over Carnahan-Starling's
+/// 4 phi g0 n m T, mean granular temperature, bead diameter), over 10 ms after a 2 ms
+/// warm-up.
+fn dense_gas_pressure_ratio(step_s: f64) -> (f64, f64, f64) {
+    let step = format!("time.step_s={step_s}");
+    let s = box_scene(&[
+        "beads.solid_fraction=0.5",
+        "init.speed_sd_m_s=1.0",
+        step.as_str(),
+        "measure.block_s=5e-5",
+        "measure.warmup_s=0.002",
+        "contact.restitution_rounds=4",
+        "contact.solver_iterations=512",
+        "contact.solver_tolerance=5e-6",
+    ]);
+    let mut twin = Twin::new(&s).unwrap();
+    twin.advance((0.012 / step_s).round() as u64);
+    let summary = twin.summary();
+    let volume = s.cell.length_m * s.cell.width_m * s.cell.gap_m;
+    let n = twin.particle_count() as f64 / volume;
+    let phi = n * PI / 6.0 * s.beads.diameter_m.powi(3);
+    let t = summary.granular_temperature_m2_s2.mean;
+    let expected = 4.0 * phi * carnahan_starling(phi) * n * s.bead_mass_kg() * t;
+    (
+        summary.collisional_pressure_pa / expected,
+        t,
+        s.beads.diameter_m,
+    )
+}
+
+#[test]
+fn the_dense_gas_pressure_has_the_step_error_of_collisions_taken_at_the_start_of_the_step() {
+    // Dense known limit: at 0.5 us the pressure is Carnahan-Starling's within 4 % (measured
+    // +2.7 %; seeds 1 and 2: +2.3, +2.8 %).
+    let (fine, t, d) = dense_gas_pressure_ratio(5e-7);
+    assert!((fine - 1.0).abs() < 0.04, "0.5 us: pressure / CS = {fine}");
+    // The solver resolves an impact at the start of the step, where the pair still has a
+    // gap (uniform up to its closing speed times the step): the gas behaves as spheres
+    // larger by the mean such gap, sqrt(pi T) dt / 2 for the collision-weighted closing
+    // speed. With phi_eff = phi (1 + delta)^3 the pressure grows by
+    // 3 (1 + phi g0' / g0) delta = 11.0 delta at phi = 0.5. That first-order error is the
+    // step error of the sheared cells too (the fixed gap's stresses: +9 % at 5 us).
+    // Measured: +6.2 % from 0.5 to 5 us (pressure / CS 1.027 and 1.091), predicted +5.5 %.
+    let (coarse, _, _) = dense_gas_pressure_ratio(5e-6);
+    let phi: f64 = 0.5;
+    let dlng0 = -1.0 / (2.0 - phi) + 3.0 / (1.0 - phi);
+    let sensitivity = 3.0 * (1.0 + phi * dlng0);
+    let delta = (PI * t).sqrt() * (5e-6 - 5e-7) / (2.0 * d);
+    let predicted = sensitivity * delta;
+    let measured = coarse / fine - 1.0;
+    assert!(
+        (0.6..1.5).contains(&(measured / predicted)),
+        "pressure excess from 0.5 to 5 us: {measured} (predicted {predicted})"
+    );
 }
 
 #[test]
