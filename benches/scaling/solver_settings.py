@@ -4,14 +4,15 @@ its autocorrelation-corrected standard error, and the deviation from the finest,
 run (0.5 us, chained impacts, a converged solve), with its combined error.
 
     python3 benches/scaling/solver_settings.py --out DIR [--twin BIN] [--speed 2.0]
-                                               [--warmup 0.03] [--sim-time 0.13]
+                                               [--warmup 0.03] [--sim-time 0.13] [--jobs 1]
 
 Runs are cached in DIR (one JSON summary per setting; delete one to rerun it); the table goes
-to DIR/solver_settings.json and to stdout (Markdown). One thread per run, one run at a time:
-about 20 CPU-minutes at 2 m/s on the 2-core machine the docs name.
+to DIR/solver_settings.json and to stdout (Markdown). One thread per run, `--jobs` runs at a
+time: about 20 CPU-minutes at 2 m/s on the 2-core machine the docs name.
 """
 
 import argparse
+import concurrent.futures
 import json
 import math
 import os
@@ -60,9 +61,12 @@ def main():
     p.add_argument("--speed", type=float, default=2.0)
     p.add_argument("--warmup", type=float, default=0.03)
     p.add_argument("--sim-time", type=float, default=0.13)
+    p.add_argument("--jobs", type=int, default=1)
     a = p.parse_args()
     os.makedirs(a.out, exist_ok=True)
-    runs = {name: run(a, name, step, sets) for name, (step, sets) in SETTINGS.items()}
+    with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
+        done = pool.map(lambda item: run(a, item[0], *item[1]), SETTINGS.items())
+        runs = dict(zip(SETTINGS, done))
     ref = runs["d05_chained"]
     rows = []
     for name, (step, sets) in SETTINGS.items():
