@@ -31,6 +31,7 @@ SETTINGS = {
     "d2_chained": (2e-6, CONVERGED),
     "d5_chained": (5e-6, CONVERGED),
 }
+REFERENCE = next(iter(SETTINGS))
 CHANNELS = [("normal_stress_pa", w) for w in ("bottom", "top", "inner", "outer")] + \
            [("shear_stress_pa", w) for w in ("bottom", "top", "inner", "outer")] + \
            [("film_thickness_m", None)]
@@ -67,7 +68,7 @@ def main():
     with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         done = pool.map(lambda item: run(a, item[0], *item[1]), SETTINGS.items())
         runs = dict(zip(SETTINGS, done))
-    ref = runs["d05_chained"]
+    ref = runs[REFERENCE]
     rows = []
     for name, (step, sets) in SETTINGS.items():
         s = runs[name]
@@ -83,16 +84,16 @@ def main():
                 "deviation_err": math.hypot(e, re) / rm if s is not ref else 0.0}
         rows.append(row)
     out = {"speed_m_s": a.speed, "warmup_s": a.warmup, "sim_time_s": a.sim_time,
-           "state": STATE.name, "reference": "d05_chained", "rows": rows}
+           "state": STATE.name, "reference": REFERENCE, "rows": rows}
     (Path(a.out) / "solver_settings.json").write_text(json.dumps(out, indent=1))
     names = [f"{k.split('_')[0]} {w}" if w else "film" for k, w in CHANNELS]
-    print(f"paper scene, U = {a.speed} m/s, 5 kPa; deviation from d05_chained, per cent +- error")
+    print(f"paper scene, U = {a.speed} m/s, 5 kPa; deviation from {REFERENCE}, per cent +- error")
     print("| setting | sweeps | " + " | ".join(names) + " |")
     print("|---|---|" + "---|" * len(names))
     for r in rows:
         cells = []
         for key, c in r["channels"].items():
-            if r["setting"] == "d05_chained":
+            if r["setting"] == REFERENCE:
                 cells.append(f"{c['mean']:.4g}")
             else:
                 digits = 2 if key == "film_thickness_m" else 1  # film errors are ~0.02 %

@@ -33,6 +33,13 @@ fn enskog_frequency(number_density: f64, d: f64, phi: f64, t: f64) -> f64 {
     4.0 * number_density * d * d * carnahan_starling(phi) * (PI * t).sqrt()
 }
 
+/// Number density and solid fraction of the box's beads.
+fn density(s: &twin::Scene, twin: &Twin) -> (f64, f64) {
+    let volume = s.cell.length_m * s.cell.width_m * s.cell.gap_m;
+    let n = twin.particle_count() as f64 / volume;
+    (n, n * PI / 6.0 * s.beads.diameter_m.powi(3))
+}
+
 fn box_scene(sets: &[&str]) -> twin::Scene {
     let mut all = vec![
         "time.step_s=2e-6",
@@ -121,11 +128,18 @@ fn a_dense_elastic_gas_keeps_its_energy_when_chained_impacts_rebound() {
     assert!(plastic < -0.05, "one round: energy drift {plastic:e}");
 }
 
+/// What the dense gas run measured, over 10 ms after a 2 ms warm-up.
+struct DenseGas {
+    /// Collisional pressure over Carnahan-Starling's 4 phi g0 n m T.
+    pressure_ratio: f64,
+    temperature_m2_s2: f64,
+    solid_fraction: f64,
+    diameter_m: f64,
+}
+
 /// The dense elastic gas (solid fraction 0.5, rms bead speed about 1 m/s, chained impacts,
-/// a tight converged solve) at step `step_s`: (collisional pressure over Carnahan-Starling's
-/// 4 phi g0 n m T, mean granular temperature, bead diameter), over 10 ms after a 2 ms
-/// warm-up.
-fn dense_gas_pressure_ratio(step_s: f64) -> (f64, f64, f64) {
+/// a tight converged solve) at step `step_s`.
+fn dense_gas(step_s: f64) -> DenseGas {
     let step = format!("time.step_s={step_s}");
     let s = box_scene(&[
         "beads.solid_fraction=0.5",
@@ -140,24 +154,27 @@ fn dense_gas_pressure_ratio(step_s: f64) -> (f64, f64, f64) {
     let mut twin = Twin::new(&s).unwrap();
     twin.advance((0.012 / step_s).round() as u64);
     let summary = twin.summary();
-    let volume = s.cell.length_m * s.cell.width_m * s.cell.gap_m;
-    let n = twin.particle_count() as f64 / volume;
-    let phi = n * PI / 6.0 * s.beads.diameter_m.powi(3);
+    let (n, phi) = density(&s, &twin);
     let t = summary.granular_temperature_m2_s2.mean;
     let expected = 4.0 * phi * carnahan_starling(phi) * n * s.bead_mass_kg() * t;
-    (
-        summary.collisional_pressure_pa / expected,
-        t,
-        s.beads.diameter_m,
-    )
+    DenseGas {
+        pressure_ratio: summary.collisional_pressure_pa / expected,
+        temperature_m2_s2: t,
+        solid_fraction: phi,
+        diameter_m: s.beads.diameter_m,
+    }
 }
 
 #[test]
 fn the_dense_gas_pressure_has_the_step_error_of_collisions_taken_at_the_start_of_the_step() {
     // Dense known limit: at 0.5 us the pressure is Carnahan-Starling's within 4 % (measured
     // +2.7 %; seeds 1 and 2: +2.3, +2.8 %).
-    let (fine, t, d) = dense_gas_pressure_ratio(5e-7);
-    assert!((fine - 1.0).abs() < 0.04, "0.5 us: pressure / CS = {fine}");
+    let fine = dense_gas(5e-7);
+    let ratio = fine.pressure_ratio;
+    assert!(
+        (ratio - 1.0).abs() < 0.04,
+        "0.5 us: pressure / CS = {ratio}"
+    );
     // The solver resolves an impact at the start of the step, where the pair still has a
     // gap (uniform up to its closing speed times the step): the gas behaves as spheres
     // larger by the mean such gap, sqrt(pi T) dt / 2 for the collision-weighted closing
@@ -165,13 +182,13 @@ fn the_dense_gas_pressure_has_the_step_error_of_collisions_taken_at_the_start_of
     // 3 (1 + phi g0' / g0) delta = 11.0 delta at phi = 0.5. That first-order error is the
     // step error of the sheared cells too (the fixed gap's stresses: +9 % at 5 us).
     // Measured: +6.2 % from 0.5 to 5 us (pressure / CS 1.027 and 1.091), predicted +5.5 %.
-    let (coarse, _, _) = dense_gas_pressure_ratio(5e-6);
-    let phi: f64 = 0.5;
+    let coarse = dense_gas(5e-6);
+    let phi = fine.solid_fraction;
     let dlng0 = -1.0 / (2.0 - phi) + 3.0 / (1.0 - phi);
     let sensitivity = 3.0 * (1.0 + phi * dlng0);
-    let delta = (PI * t).sqrt() * (5e-6 - 5e-7) / (2.0 * d);
+    let delta = (PI * fine.temperature_m2_s2).sqrt() * (5e-6 - 5e-7) / (2.0 * fine.diameter_m);
     let predicted = sensitivity * delta;
-    let measured = coarse / fine - 1.0;
+    let measured = coarse.pressure_ratio / fine.pressure_ratio - 1.0;
     assert!(
         (0.6..1.5).contains(&(measured / predicted)),
         "pressure excess from 0.5 to 5 us: {measured} (predicted {predicted})"
@@ -185,9 +202,7 @@ fn collision_frequency_and_pressure_match_enskog() {
     twin.advance(30_000);
     let summary = twin.summary();
     let d = s.beads.diameter_m;
-    let volume = s.cell.length_m * s.cell.width_m * s.cell.gap_m;
-    let n = twin.particle_count() as f64 / volume;
-    let phi = twin.particle_count() as f64 * PI / 6.0 * d.powi(3) / volume;
+    let (n, phi) = density(&s, &twin);
     let t = temperature(&twin);
     let omega = enskog_frequency(n, d, phi, t);
     let ratio = summary.collision_frequency_hz / omega;
@@ -213,9 +228,7 @@ fn inelastic_box_cools_by_haffs_law() {
     let s = box_scene(&["contact.restitution_bead=0.9"]);
     let mut twin = Twin::new(&s).unwrap();
     let d = s.beads.diameter_m;
-    let volume = s.cell.length_m * s.cell.width_m * s.cell.gap_m;
-    let n = twin.particle_count() as f64 / volume;
-    let phi = twin.particle_count() as f64 * PI / 6.0 * d.powi(3) / volume;
+    let (n, phi) = density(&s, &twin);
     let t0 = temperature(&twin);
     // T(t) = T0 / (1 + t / tau)^2, 1 / tau = (1 - e^2) omega_E(T0) / 6.
     let tau = 6.0 / ((1.0 - e * e) * enskog_frequency(n, d, phi, t0));
