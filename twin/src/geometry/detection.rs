@@ -29,7 +29,7 @@ pub struct DetectInput<'a> {
 }
 
 /// A bead pair that may touch within the step.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PairCandidate {
     pub i: u32,
     pub j: u32,
@@ -93,9 +93,11 @@ impl DetectInput<'_> {
         let reach2 = (diameter + self.reach_m()).powi(2);
         let mut near = [0u32; CHUNK];
         let mut near_d = [DVec3::ZERO; CHUNK];
+        let mut found = [PairCandidate::default(); CHUNK];
         for (c, chunk) in self.neighbours.pairs[s].chunks(CHUNK).enumerate() {
-            // Which pairs are within reach is close to random, so a branch on it would be
-            // mispredicted often: screen a chunk without one, then work on the near ones.
+            // Which pairs are within reach, and which of those close their gap within the
+            // step, is close to random, so a branch on either would be mispredicted often:
+            // each test writes its result and advances a count instead.
             let mut n = 0;
             for (k, &(i, j)) in chunk.iter().enumerate() {
                 let d = self
@@ -105,19 +107,21 @@ impl DetectInput<'_> {
                 near_d[n] = d;
                 n += usize::from(d.length_squared() < reach2);
             }
+            let mut m = 0;
             for (&k, &d) in near[..n].iter().zip(&near_d[..n]) {
                 let (i, j) = chunk[k as usize];
-                if let Some(candidate) = self.pair((c * CHUNK) as u32 + k, i, j, d, diameter) {
-                    each(candidate);
-                }
+                let (candidate, closes) = self.pair((c * CHUNK) as u32 + k, i, j, d, diameter);
+                found[m] = candidate;
+                m += usize::from(closes);
             }
+            found[..m].iter().for_each(|&candidate| each(candidate));
         }
     }
 
-    /// The candidate of a pair within reach, separation `d` from i to j, unless its gap
-    /// cannot close within the step.
+    /// The candidate of a pair within reach, separation `d` from i to j, and whether its
+    /// gap can close within the step (if not, it is no candidate).
     #[inline(always)]
-    fn pair(&self, pair: u32, i: u32, j: u32, d: DVec3, diameter: f64) -> Option<PairCandidate> {
+    fn pair(&self, pair: u32, i: u32, j: u32, d: DVec3, diameter: f64) -> (PairCandidate, bool) {
         let (iu, ju) = (i as usize, j as usize);
         let distance = d.length_squared().sqrt();
         let gap = distance - diameter;
@@ -135,10 +139,7 @@ impl DetectInput<'_> {
             self.velocity[ju] - self.velocity[iu]
         };
         let vn = u0.dot(n);
-        if gap >= (-vn).max(0.0) * self.step_s + self.margin_m {
-            return None;
-        }
-        Some(PairCandidate {
+        let candidate = PairCandidate {
             i,
             j,
             pair,
@@ -147,7 +148,11 @@ impl DetectInput<'_> {
             gap_m: gap,
             u0,
             vn_m_s: vn,
-        })
+        };
+        (
+            candidate,
+            gap < (-vn).max(0.0) * self.step_s + self.margin_m,
+        )
     }
 
     /// Calls `each` for every bead of slab `s` that may touch a wall within the step
@@ -159,43 +164,57 @@ impl DetectInput<'_> {
         }
         let radius = self.radius_m;
         let reach = self.reach_m();
+        let floor_and_lid = !self.geometry.periodic_y;
+        let lid = self.lid_height_m.filter(|_| floor_and_lid);
+        let sides = self.motion.side_walls;
         for b in self.neighbours.slabs.beads(s) {
             let p = self.position[b];
-            let mut consider = |wall: Wall, gap: f64| {
-                if gap >= reach {
-                    return;
-                }
-                let n = wall.normal();
-                let w = self.motion.velocity(wall, p.z, self.lid_velocity_m_s);
-                let u0 = if self.spin_on {
-                    wall_velocity(w, self.velocity[b], self.spin[b], n, radius)
-                } else {
-                    w - self.velocity[b]
-                };
-                let vn = u0.dot(n);
-                if gap >= (-vn).max(0.0) * self.step_s + self.margin_m {
-                    return;
-                }
-                each(WallCandidate {
-                    bead: b as u32,
-                    wall,
-                    w,
-                    gap_m: gap,
-                    u0,
-                    vn_m_s: vn,
-                });
-            };
-            if !self.geometry.periodic_y {
-                consider(Wall::Floor, p.y - radius);
-                if let Some(h) = self.lid_height_m {
-                    consider(Wall::Lid, h - p.y - radius);
+            // Most beads are beyond reach of every wall: that test stays in the loop, and
+            // only a bead within reach pays for the candidate.
+            if floor_and_lid && p.y - radius < reach {
+                self.wall(b, Wall::Floor, p.y - radius, &mut each);
+            }
+            if let Some(h) = lid {
+                if h - p.y - radius < reach {
+                    self.wall(b, Wall::Lid, h - p.y - radius, &mut each);
                 }
             }
-            if self.motion.side_walls {
-                consider(Wall::Inner, p.z - radius);
-                consider(Wall::Outer, self.geometry.width_m - p.z - radius);
+            if sides {
+                if p.z - radius < reach {
+                    self.wall(b, Wall::Inner, p.z - radius, &mut each);
+                }
+                let outer = self.geometry.width_m - p.z - radius;
+                if outer < reach {
+                    self.wall(b, Wall::Outer, outer, &mut each);
+                }
             }
         }
+    }
+
+    /// The candidate of bead `b` within reach of `wall` (surface gap `gap_m`), unless its
+    /// gap cannot close within the step.
+    #[inline(never)]
+    fn wall(&self, b: usize, wall: Wall, gap_m: f64, each: &mut impl FnMut(WallCandidate)) {
+        let n = wall.normal();
+        let p = self.position[b];
+        let w = self.motion.velocity(wall, p.z, self.lid_velocity_m_s);
+        let u0 = if self.spin_on {
+            wall_velocity(w, self.velocity[b], self.spin[b], n, self.radius_m)
+        } else {
+            w - self.velocity[b]
+        };
+        let vn = u0.dot(n);
+        if gap_m >= (-vn).max(0.0) * self.step_s + self.margin_m {
+            return;
+        }
+        each(WallCandidate {
+            bead: b as u32,
+            wall,
+            w,
+            gap_m,
+            u0,
+            vn_m_s: vn,
+        });
     }
 }
 
