@@ -26,6 +26,11 @@ pub(super) struct BodyPtr {
     pub position: *mut DVec3,
     /// Per bead: the last sweep (epoch) in which a contact changed its velocity.
     pub stamp: *mut u64,
+    /// Per slab: the last sweep in which a contact changed the velocity of a bead of its
+    /// range (the largest `stamp` there), so that a later sweep can pass by a slab whose
+    /// contacts it would not visit. The pass over slab `s` writes the entries of `s` and
+    /// `s + 1` only (its contacts' beads), as the slab rule keeps them to itself.
+    pub slab_stamp: *mut u64,
 }
 
 // SAFETY: a `BodyPtr` is shared between the threads of one pass over slabs of one parity;
@@ -40,11 +45,12 @@ unsafe impl Sync for BodyPtr {}
 impl BodyPtr {
     /// Pointers for the sweeps: velocities, spins and stamps of `beads` beads (the count
     /// the contacts were detected for; anything else is refused, since contact indices
-    /// are dereferenced unchecked).
+    /// are dereferenced unchecked), and the stamps of `slab_stamp.len()` slabs.
     pub fn for_solve(
         velocity: &mut [DVec3],
         spin: &mut [DVec3],
         stamp: &mut [u64],
+        slab_stamp: &mut [u64],
         beads: usize,
     ) -> BodyPtr {
         assert!(
@@ -59,6 +65,7 @@ impl BodyPtr {
             spin: spin.as_mut_ptr(),
             position: std::ptr::null_mut(),
             stamp: stamp.as_mut_ptr(),
+            slab_stamp: slab_stamp.as_mut_ptr(),
         }
     }
 
@@ -74,6 +81,7 @@ impl BodyPtr {
             spin: std::ptr::null_mut(),
             position: position.as_mut_ptr(),
             stamp: std::ptr::null_mut(),
+            slab_stamp: std::ptr::null_mut(),
         }
     }
 }
@@ -107,13 +115,13 @@ mod tests {
         let mut v = vec![DVec3::ZERO; 3];
         let mut w = vec![DVec3::ZERO; 3];
         let mut stamp = vec![0u64; 3];
-        let p = BodyPtr::for_solve(&mut v, &mut w, &mut stamp, 3);
+        let p = BodyPtr::for_solve(&mut v, &mut w, &mut stamp, &mut [0], 3);
         assert!(p.position.is_null() && !p.velocity.is_null());
         let refused = std::panic::catch_unwind(move || {
             let mut v = vec![DVec3::ZERO; 3];
             let mut w = vec![DVec3::ZERO; 3];
             let mut stamp = vec![0u64; 3];
-            BodyPtr::for_solve(&mut v, &mut w, &mut stamp, 4);
+            BodyPtr::for_solve(&mut v, &mut w, &mut stamp, &mut [0], 4);
         });
         assert!(refused.is_err());
         let mut p = vec![DVec3::ZERO; 2];

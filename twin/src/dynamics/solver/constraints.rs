@@ -42,6 +42,8 @@ pub(super) struct PairContact {
 #[derive(Debug, Clone, Copy)]
 pub(super) struct WallContact {
     pub bead: u32,
+    /// The slab whose range holds the bead.
+    pub slab: u32,
     pub wall: Wall,
     /// Wall velocity (kinematic walls; for the inertial lid, its velocity at the start).
     pub w: DVec3,
@@ -59,6 +61,7 @@ pub(super) struct WallContact {
 /// The contacts of one slab, and the warm-start memory of its neighbour pairs.
 #[derive(Debug, Clone, Default)]
 pub(super) struct SlabContacts {
+    pub place: SlabPlace,
     /// Per neighbour pair of the slab: the warm-start impulses.
     pub warm: Vec<Warm>,
     /// Pairs whose warm entry was written last step (cleared before the next write).
@@ -87,6 +90,13 @@ impl SlabContacts {
         self.ends.clear();
         self.walls.clear();
         self.lid.clear();
+        let slabs = &input.neighbours.slabs;
+        let range = slabs.beads(s);
+        self.place = SlabPlace {
+            index: s,
+            next: (s + 1) % slabs.count,
+            beads: (range.start as u32, range.end as u32),
+        };
         let (warm, pairs, ends) = (&self.warm, &mut self.pairs, &mut self.ends);
         input.pairs(s, |c| {
             ends.push([c.i, c.j]);
@@ -99,12 +109,32 @@ impl SlabContacts {
             } else {
                 &mut *walls
             };
-            list.push(WallContact::new(
-                &c,
-                set,
-                warm_walls[c.bead as usize][c.wall as usize],
-            ));
+            list.push(WallContact {
+                slab: s as u32,
+                ..WallContact::new(&c, set, warm_walls[c.bead as usize][c.wall as usize])
+            });
         });
+    }
+}
+
+/// A slab's number, the next slab's (cyclically), and the slab's bead range: the beads of
+/// its contacts lie in the ranges of these two slabs (the slab rule).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct SlabPlace {
+    pub index: usize,
+    pub next: usize,
+    pub beads: (u32, u32),
+}
+
+impl SlabPlace {
+    /// The slab whose range holds `bead`, one of this slab's contacts' beads.
+    #[inline(always)]
+    pub fn slab_of(&self, bead: u32) -> usize {
+        if bead >= self.beads.0 && bead < self.beads.1 {
+            self.index
+        } else {
+            self.next
+        }
     }
 }
 
@@ -197,6 +227,7 @@ impl WallContact {
         };
         WallContact {
             bead: c.bead,
+            slab: 0,
             wall: c.wall,
             w: c.w,
             target_m_s,

@@ -116,6 +116,8 @@ pub struct ContactSolver {
     /// Active-set bookkeeping: a contact is revisited only while one of its bodies
     /// changed in the previous sweep or earlier in this one.
     stamps: Vec<u64>,
+    /// Per slab: the last sweep that changed a bead of its range.
+    slab_stamps: Vec<u64>,
     epochs: Epochs,
     /// Per bead and wall: warm-start impulses of resting wall contacts.
     warm_walls: Vec<[Warm; 4]>,
@@ -183,7 +185,14 @@ impl ContactSolver {
     ) -> (u32, bool) {
         let kernel = Kernel::new(material, settings);
         self.stamps.resize(velocity.len(), 0);
-        let bodies = BodyPtr::for_solve(velocity, spin, &mut self.stamps, self.beads);
+        self.slab_stamps.resize(self.slabs.len().max(1), 0);
+        let bodies = BodyPtr::for_solve(
+            velocity,
+            spin,
+            &mut self.stamps,
+            &mut self.slab_stamps,
+            self.beads,
+        );
         let spin_on = settings.spin();
         let threads = rayon::current_num_threads();
         let may_team = threads > 1 && self.parallel();
@@ -418,6 +427,8 @@ mod testing {
         pub spin: Vec<DVec3>,
         pub position: Vec<DVec3>,
         pub stamp: Vec<u64>,
+        /// One slab (the unit tests' slabs are slab 0 of one).
+        pub slab_stamp: Vec<u64>,
     }
 
     impl Bodies {
@@ -427,12 +438,19 @@ mod testing {
                 spin: vec![DVec3::ZERO; n],
                 position: vec![DVec3::ZERO; n],
                 stamp: vec![0; n],
+                slab_stamp: vec![0; 1],
             }
         }
 
         pub fn ptr(&mut self) -> BodyPtr {
             let n = self.velocity.len();
-            let mut p = BodyPtr::for_solve(&mut self.velocity, &mut self.spin, &mut self.stamp, n);
+            let mut p = BodyPtr::for_solve(
+                &mut self.velocity,
+                &mut self.spin,
+                &mut self.stamp,
+                &mut self.slab_stamp,
+                n,
+            );
             p.position = self.position.as_mut_ptr();
             p
         }
@@ -461,6 +479,7 @@ mod testing {
     pub fn wall(bead: u32, wall: Wall) -> WallContact {
         WallContact {
             bead,
+            slab: 0,
             wall,
             w: DVec3::ZERO,
             target_m_s: 0.0,

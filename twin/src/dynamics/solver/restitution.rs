@@ -54,6 +54,7 @@ pub(super) fn restitute_slab(
     round: u32,
 ) -> (f64, f64) {
     let mut count = 0.0f64;
+    let place = slab.place;
     let pair_rebounds = |c: &&mut PairContact| {
         rebounds_in(
             round,
@@ -87,10 +88,13 @@ pub(super) fn restitute_slab(
         let dp = c.n * (dl * k.inv_mass);
         *vj += dp;
         *vi -= dp;
-        // SAFETY: as above, for the stamps.
+        // SAFETY: as above, for the stamps; the slab stamps of this slab and the next are
+        // written in this pass by this slab only.
         unsafe {
             *bodies.stamp.add(c.i as usize) = epoch;
             *bodies.stamp.add(c.j as usize) = epoch;
+            *bodies.slab_stamp.add(place.slab_of(c.i)) = epoch;
+            *bodies.slab_stamp.add(place.slab_of(c.j)) = epoch;
         }
         count += 1.0;
     }
@@ -99,8 +103,11 @@ pub(super) fn restitute_slab(
         // SAFETY: slab rule (`bodies`): the bead lies in this slab's own range.
         let v = unsafe { &mut *bodies.velocity.add(c.bead as usize) };
         *v -= c.wall.normal() * (dl * k.inv_mass);
-        // SAFETY: as above, for its stamp.
-        unsafe { *bodies.stamp.add(c.bead as usize) = epoch };
+        // SAFETY: as above, for its stamp and its slab's.
+        unsafe {
+            *bodies.stamp.add(c.bead as usize) = epoch;
+            *bodies.slab_stamp.add(place.index) = epoch;
+        }
         count += 1.0;
     }
     (0.0, count)
@@ -135,8 +142,11 @@ pub(super) fn restitute_lid(
         let v = unsafe { &mut *bodies.velocity.add(c.bead as usize) };
         v.y -= dl * k.inv_mass;
         lid.velocity_m_s += dl * inv_lid_mass;
-        // SAFETY: as above, for its stamp.
-        unsafe { *bodies.stamp.add(c.bead as usize) = epoch };
+        // SAFETY: as above, for its stamp and its slab's.
+        unsafe {
+            *bodies.stamp.add(c.bead as usize) = epoch;
+            *bodies.slab_stamp.add(c.slab as usize) = epoch;
+        }
         *lid_stamp = epoch;
         count += 1.0;
     }

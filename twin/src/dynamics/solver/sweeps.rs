@@ -1,5 +1,7 @@
 //! Gauss-Seidel sweeps with accumulated, clamped impulses, and the active set that keeps
-//! later sweeps cheap.
+//! later sweeps cheap: a contact is visited only while one of its beads changed in the last
+//! sweep or earlier in this one, and a slab none of whose contacts' beads did is passed by
+//! whole (its stamp, the latest of its beads', says so).
 
 use glam::DVec3;
 
@@ -90,6 +92,19 @@ pub(super) fn sweep_slab<const SPIN: bool>(
         slab.pairs.len(),
         "pair contacts and their ends"
     );
+    let place = slab.place;
+    // Raw pointers, not references: with one slab, this slab is also the next.
+    let (own, next) = (
+        bodies.slab_stamp.wrapping_add(place.index),
+        bodies.slab_stamp.wrapping_add(place.next),
+    );
+    // No bead of the two ranges changed lately, so no contact would be visited (most
+    // slabs in the later sweeps of a converging solve): the same numbers, bit for bit.
+    // SAFETY: slab rule (`bodies`): the entries of this slab and the next are written in
+    // this parity pass by this slab's pass only; both are below the slab count.
+    if !pass.visits(unsafe { (*own).max(*next) }) {
+        return (change, visits);
+    }
     for (index, &[i, j]) in slab.ends.iter().enumerate() {
         // SAFETY: slab rule (`bodies`): i != j, both below the detected bead count, and no
         // other thread touches this slab's beads during this parity pass.
@@ -153,6 +168,15 @@ pub(super) fn sweep_slab<const SPIN: bool>(
         if step_change > pass.threshold {
             *si = pass.epoch;
             *sj = pass.epoch;
+            for bead in [i, j] {
+                let slab_stamp = if place.slab_of(bead) == place.index {
+                    own
+                } else {
+                    next
+                };
+                // SAFETY: as for the test above.
+                unsafe { *slab_stamp = pass.epoch };
+            }
         }
         change = change.max(step_change);
         visits += 1.0;
@@ -174,6 +198,8 @@ pub(super) fn sweep_slab<const SPIN: bool>(
         let (dc, _) = sweep_wall::<SPIN>(c, k, v, w, c.w, k.mass_n_wall);
         if dc > pass.threshold {
             *stamp = pass.epoch;
+            // SAFETY: as for the test above.
+            unsafe { *own = pass.epoch };
         }
         change = change.max(dc);
         visits += 1.0;
@@ -268,6 +294,8 @@ pub(super) fn sweep_lid(
         if dc > pass.threshold {
             *stamp = pass.epoch;
             *lid_stamp = pass.epoch;
+            // SAFETY: as above (the lid pass runs alone); the slab is below the count.
+            unsafe { *bodies.slab_stamp.add(c.slab as usize) = pass.epoch };
         }
         change = change.max(dc);
         visits += 1.0;
@@ -429,6 +457,8 @@ mod tests {
         let k = Kernel::new(&m, &settings());
         let mut bodies = Bodies::at_rest(4);
         bodies.stamp = vec![5, 5, 1, 1];
+        // The slab's stamp is the largest of its beads'.
+        bodies.slab_stamp = vec![5];
         let mut slab = SlabContacts::default();
         slab.push_pair(pair(0, 1, DVec3::X));
         slab.push_pair(pair(2, 3, DVec3::X));
@@ -440,6 +470,43 @@ mod tests {
         assert!(pass.visits(5) && pass.visits(6) && !pass.visits(4));
         let (_, visits) = sweep_slab::<false>(&mut slab, &k, bodies.ptr(), pass);
         assert_eq!(visits, 1.0);
+    }
+
+    #[test]
+    fn a_sweep_passes_by_a_slab_none_of_whose_beads_changed_lately_and_stamps_the_ones_it_changes()
+    {
+        let m = material();
+        let k = Kernel::new(&m, &settings());
+        let mut bodies = Bodies::at_rest(2);
+        bodies.velocity[0] = DVec3::new(1.0, 0.0, 0.0);
+        let mut slab = SlabContacts::default();
+        slab.place.beads = (0, 1);
+        slab.place.next = 1;
+        slab.push_pair(pair(0, 1, DVec3::X));
+        bodies.stamp = vec![1, 1];
+        bodies.slab_stamp = vec![1, 1];
+        let pass = |epoch| Sweep {
+            epoch,
+            all: false,
+            threshold: 0.0,
+        };
+        // Sweep 3 visits what changed in sweep 2 or 3: nothing here, so the slab is passed
+        // by, its approaching contact untouched.
+        assert_eq!(
+            sweep_slab::<false>(&mut slab, &k, bodies.ptr(), pass(3)),
+            (0.0, 0.0)
+        );
+        assert_eq!(bodies.velocity[0], DVec3::new(1.0, 0.0, 0.0));
+        // Once bead 1 (in the next slab's range) changed in sweep 2, sweep 3 visits the
+        // contact, and stamps both beads' slabs.
+        (bodies.stamp[1], bodies.slab_stamp[1]) = (2, 2);
+        let (change, visits) = sweep_slab::<false>(&mut slab, &k, bodies.ptr(), pass(3));
+        assert!(change > 0.0 && visits == 1.0);
+        assert_eq!(bodies.velocity[0], bodies.velocity[1]);
+        assert_eq!(
+            (bodies.stamp.clone(), bodies.slab_stamp.clone()),
+            (vec![3, 3], vec![3, 3])
+        );
     }
 
     #[test]
