@@ -109,10 +109,12 @@ impl SlabContacts {
             } else {
                 &mut *walls
             };
-            list.push(WallContact {
-                slab: s as u32,
-                ..WallContact::new(&c, set, warm_walls[c.bead as usize][c.wall as usize])
-            });
+            list.push(WallContact::new(
+                &c,
+                s as u32,
+                set,
+                warm_walls[c.bead as usize][c.wall as usize],
+            ));
         });
     }
 }
@@ -216,9 +218,10 @@ impl WallContact {
         )
     }
 
-    /// The constraint of a detected bead-wall pair; `warm`: last step's impulses.
+    /// The constraint of a detected bead-wall pair of slab `slab`; `warm`: last step's
+    /// impulses.
     #[inline(always)]
-    pub fn new(c: &WallCandidate, set: &SolverSettings, warm: Warm) -> WallContact {
+    pub fn new(c: &WallCandidate, slab: u32, set: &SolverSettings, warm: Warm) -> WallContact {
         let (target_m_s, impact) = target(c.gap_m, c.vn_m_s, set);
         let warm = if impact {
             Warm::default()
@@ -227,7 +230,7 @@ impl WallContact {
         };
         WallContact {
             bead: c.bead,
-            slab: 0,
+            slab,
             wall: c.wall,
             w: c.w,
             target_m_s,
